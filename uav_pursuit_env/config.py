@@ -1,0 +1,236 @@
+"""One validated, frozen configuration for the whole project.
+
+Every default is the paper's value where the paper gives one (NOTES §1). The fields the
+paper is silent on (simulation step, episode length, reward, observation scales) are
+documented beside each field and in ``uav_pursuit_env.env``'s module docstring.
+
+>>> cfg = UAVPursuitConfig(n_uavs=5)
+>>> UAVPursuitConfig.from_json(cfg.to_json()) == cfg
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+EVADER_MODES = ("worst_case", "random_heading", "stationary_then_dash", "stationary", "agent")
+SCENARIOS = ("random", "head_on", "ring")
+
+
+@dataclass(frozen=True)
+class UAVPursuitConfig:
+    """Configuration of the UAV pursuit environment (SI units: m, s, m/s, m/s²).
+
+    Construct with keywords; unknown keys raise ``TypeError``, impossible values raise
+    ``ValueError`` naming the field. Use :meth:`replace` to derive a modified copy.
+    """
+
+    # --- team -------------------------------------------------------------------------
+    n_uavs: int = 2
+    """Number of pursuing UAVs, agents ``uav_0 … uav_{N-1}``."""
+    k_neighbors: int = 4
+    """How many nearest other UAVs each observation holds (capped at ``n_uavs - 1``)."""
+    sensing_range: float = math.inf
+    """Other UAVs farther than this (m) fill their slot with zeros and mask 0."""
+
+    # --- UAV limits (paper, eqs. 5-7) ---------------------------------------------------
+    v_min: float = 20.0
+    """Minimum airspeed, m/s (no hovering)."""
+    v_max: float = 40.0
+    """Maximum airspeed, m/s."""
+    r_min: float = 400.0
+    """Minimum turn radius, m: ``|u_lat| <= |v|^2 / r_min``."""
+    ux_min: float = -1.0
+    """Minimum longitudinal (body x) acceleration, m/s²."""
+    ux_max: float = 10.0
+    """Maximum longitudinal acceleration, m/s²."""
+    uy_min: float = -2.0
+    """Minimum lateral (body y, to the left) acceleration, m/s²."""
+    uy_max: float = 2.0
+    """Maximum lateral acceleration, m/s²."""
+
+    # --- target ---------------------------------------------------------------------------
+    w_max: float = 60.0 / 3.6
+    """Maximum target speed, m/s (60 km/h)."""
+    evader: str = "worst_case"
+    """Evader mode: one of ``EVADER_MODES``."""
+
+    # --- time -----------------------------------------------------------------------------
+    horizon_dt: float = 2.0
+    """Controller interval ``Dt`` of the worst-case cost ([11] uses 2 s)."""
+    dt: float = 2.0
+    """Simulation step, s. Defaults to ``horizon_dt`` so the env's per-step feasible set
+    is exactly the tracker's (NOTES §2)."""
+    max_cycles: int = 100
+    """Episode length in steps (default 100 steps = 200 s); reaching it is a truncation."""
+
+    # --- scenario -------------------------------------------------------------------------
+    scenario: str = "random"
+    """Initial-state generator: one of ``SCENARIOS``."""
+    init_speed: float = 25.0
+    """Initial UAV speed, m/s (paper: 90 km/h)."""
+    uav_spawn_half_width: float = 100.0
+    """``random``: UAV positions uniform in ``±this`` (m) per axis ([11])."""
+    target_spawn_half_width: float = 200.0
+    """``random``: target position uniform in ``±this`` (m) per axis ([11])."""
+    head_on_distance: float = 1000.0
+    """``head_on``: initial distance between the two UAVs, m (paper Fig. 2)."""
+    ring_radius: float = 1000.0
+    """``ring``: UAVs start on this circle around the target, heading to its centre."""
+
+    # --- reward ---------------------------------------------------------------------------
+    reward_distance_scale: float = 1000.0
+    """Tracking reward ``-(d / scale)^2`` per UAV per step, ``d`` its target distance."""
+    safety_distance: float = 200.0
+    """Below this separation (m) a UAV pays ``sep_penalty * (1 - d_ij / safety)^2``
+    per neighbour."""
+    sep_penalty: float = 1.0
+    """Weight of the separation penalty."""
+    collision_penalty: float = 10.0
+    """Extra penalty per UAV per step spent within ``collision_distance`` of another."""
+    collision_distance: float = 20.0
+    """Separation (m) below which two UAVs count as colliding."""
+    terminate_on_collision: bool = False
+    """End the episode (termination) at the first collision."""
+
+    # --- observation scales (public: the scripted baseline decodes with them) -------------
+    obs_pos_scale: float = 1000.0
+    """Relative positions are divided by this (m)."""
+    obs_vel_scale: float = 40.0
+    """Velocities are divided by this (m/s)."""
+
+    # --- metrics --------------------------------------------------------------------------
+    separation_substeps: int = 4
+    """Minimum separation is also checked at this many instants inside each step."""
+
+    # --- rendering ------------------------------------------------------------------------
+    render_size: int = 400
+    """Side of the square ``rgb_array`` frame, pixels."""
+    render_view: float = 2500.0
+    """Half width (m) of the rendered view, centred on the target."""
+
+    # ------------------------------------------------------------------------------------
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            val = getattr(self, f.name)
+            if f.type in ("int", int):
+                if isinstance(val, bool) or not isinstance(val, int | float) or val != int(val):
+                    raise TypeError(f"{f.name} must be an int, got {val!r}")
+                object.__setattr__(self, f.name, int(val))
+            elif f.type in ("float", float):
+                if isinstance(val, bool) or not isinstance(val, int | float):
+                    raise TypeError(f"{f.name} must be a number, got {val!r}")
+                if math.isnan(val) or (math.isinf(val) and f.name != "sensing_range"):
+                    raise ValueError(f"{f.name} must be finite, got {val!r}")
+                object.__setattr__(self, f.name, float(val))
+            elif f.type in ("bool", bool):
+                if not isinstance(val, bool):
+                    raise TypeError(f"{f.name} must be a bool, got {val!r}")
+        self._validate()
+
+    def _validate(self) -> None:
+        def need(cond: bool, name: str, msg: str) -> None:
+            if not cond:
+                raise ValueError(f"{name}: {msg} (got {getattr(self, name)!r})")
+
+        need(self.n_uavs >= 1, "n_uavs", "must be >= 1")
+        need(self.k_neighbors >= 0, "k_neighbors", "must be >= 0")
+        need(self.sensing_range > 0, "sensing_range", "must be > 0 (inf = unlimited)")
+        need(self.v_min > 0, "v_min", "must be > 0 (fixed-wing UAVs cannot hover)")
+        need(self.v_max >= self.v_min, "v_min", f"must be <= v_max={self.v_max}")
+        need(self.r_min > 0, "r_min", "must be > 0")
+        need(self.ux_min <= 0 <= self.ux_max, "ux_min", "need ux_min <= 0 <= ux_max")
+        need(self.uy_min <= 0 <= self.uy_max, "uy_min", "need uy_min <= 0 <= uy_max")
+        need(self.w_max >= 0, "w_max", "must be >= 0")
+        need(self.evader in EVADER_MODES, "evader", f"must be one of {EVADER_MODES}")
+        need(self.horizon_dt > 0, "horizon_dt", "must be > 0")
+        need(self.dt > 0, "dt", "must be > 0")
+        need(self.max_cycles >= 1, "max_cycles", "must be >= 1")
+        # With this, the body-frame speed constraint never admits flying backwards, so the
+        # feasible set is exactly box ∩ annulus (NOTES §2); see dynamics.project_body.
+        need(
+            -self.ux_min * max(self.dt, self.horizon_dt) < self.v_min,
+            "ux_min",
+            "ux_min * max(dt, horizon_dt) must be > -v_min (no reversing within a step)",
+        )
+        need(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}")
+        need(
+            self.v_min <= self.init_speed <= self.v_max,
+            "init_speed",
+            f"must lie in [v_min, v_max] = [{self.v_min}, {self.v_max}]",
+        )
+        need(self.scenario != "head_on" or self.n_uavs == 2, "n_uavs", "head_on needs 2")
+        for name in ("uav_spawn_half_width", "target_spawn_half_width"):
+            need(getattr(self, name) >= 0, name, "must be >= 0")
+        for name in ("head_on_distance", "ring_radius", "reward_distance_scale"):
+            need(getattr(self, name) > 0, name, "must be > 0")
+        for name in ("safety_distance", "sep_penalty", "collision_penalty"):
+            need(getattr(self, name) >= 0, name, "must be >= 0")
+        need(self.collision_distance >= 0, "collision_distance", "must be >= 0")
+        need(self.obs_pos_scale > 0, "obs_pos_scale", "must be > 0")
+        need(self.obs_vel_scale > 0, "obs_vel_scale", "must be > 0")
+        need(self.separation_substeps >= 0, "separation_substeps", "must be >= 0")
+        need(self.render_size >= 16, "render_size", "must be >= 16")
+        need(self.render_view > 0, "render_view", "must be > 0")
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """Number of neighbour slots in each observation."""
+        return min(self.k_neighbors, self.n_uavs - 1)
+
+    @property
+    def agent_target(self) -> bool:
+        return self.evader == "agent"
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None = None, **overrides: Any) -> UAVPursuitConfig:
+        """Build from a mapping; unknown keys raise ``TypeError`` listing them."""
+        merged = {**(data or {}), **overrides}
+        unknown = sorted(set(merged) - set(cls.field_names()))
+        if unknown:
+            raise TypeError(
+                f"unknown config keys: {unknown}; valid keys are {list(cls.field_names())}"
+            )
+        return cls(**merged)
+
+    def replace(self, **overrides: Any) -> UAVPursuitConfig:
+        """A copy with ``overrides`` applied (validated, unknown keys raise)."""
+        return self.from_dict(self.to_dict(), **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.field_names()}
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        text = json.dumps(self.to_dict(), indent=2, sort_keys=True)
+        if path is not None:
+            Path(path).write_text(text + "\n")
+        return text
+
+    @classmethod
+    def from_json(cls, text_or_path: str | Path) -> UAVPursuitConfig:
+        """Parse JSON text, or read a ``.json`` file."""
+        s = str(text_or_path)
+        if not s.lstrip().startswith("{"):
+            s = Path(s).read_text()
+        return cls.from_dict(json.loads(s))
+
+
+def resolve_config(config: UAVPursuitConfig | dict | None = None, **overrides: Any):
+    """``config`` (a config, a dict or None) with keyword ``overrides`` merged in."""
+    if config is None:
+        return UAVPursuitConfig.from_dict(overrides)
+    if isinstance(config, UAVPursuitConfig):
+        return config.replace(**overrides) if overrides else config
+    if isinstance(config, dict):
+        return UAVPursuitConfig.from_dict(config, **overrides)
+    raise TypeError(f"config must be a UAVPursuitConfig, a dict or None, not {type(config)}")

@@ -1,0 +1,118 @@
+"""Worst-case tracking cost and its closed forms (NOTES §2).
+
+Over the controller interval ``Dt`` (forward Euler, as in [11])::
+
+    y1 = y0 + Dt v0                 y2 = y0 + 2 Dt v0 + Dt^2 u
+    z1 = z0 + Dt w_max e(theta)     J(u, theta) = |z1 - y1|^2 + |z1 - y2|^2
+
+With ``a = z0 - y1`` and ``b = z0 - y2(u)``, the maximum over the target's heading is::
+
+    J_worst(u) = |a|^2 + |b|^2 + 2 Dt w_max |a + b| + 2 (Dt w_max)^2
+
+reached at ``e = (a + b)/|a + b|``: the target runs away from the mean of the UAV's two
+predicted positions. ``J_worst`` is convex in ``u``. All functions broadcast over leading
+dimensions (arrays with a trailing dimension of 2).
+
+``variant="ref11"`` reproduces the example code of [11], which puts a minus in front of
+the norm term (the *best* case over theta); it is not convex and not the default.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_TINY = 1e-12
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(x[..., 0] ** 2 + x[..., 1] ** 2)
+
+
+def _sign(variant: str) -> float:
+    if variant == "worst":
+        return 1.0
+    if variant == "ref11":
+        return -1.0
+    raise ValueError(f"variant must be 'worst' or 'ref11', got {variant!r}")
+
+
+@njit(cache=True, error_model="numpy")
+def predicted_offsets_xy(ux, uy, yx, yy, vx, vy, zx, zy, horizon_dt):
+    """Component-wise ``(a_x, a_y, b_x, b_y)``: the target minus the UAV's predicted
+    positions after one and two intervals (scalars or arrays; the core's kernel calls it)."""
+    dt = horizon_dt
+    ax = zx - (yx + dt * vx)
+    ay = zy - (yy + dt * vy)
+    return ax, ay, ax - dt * vx - (dt * dt) * ux, ay - dt * vy - (dt * dt) * uy
+
+
+def predicted_offsets(u, y, v, z, horizon_dt: float):
+    """``(a, b)``: target minus the UAV's predicted positions after one and two intervals."""
+    u, y, v, z = (np.asarray(x, dtype=float) for x in (u, y, v, z))
+    ax, ay, bx, by = predicted_offsets_xy(
+        u[..., 0], u[..., 1], y[..., 0], y[..., 1], v[..., 0], v[..., 1], z[..., 0], z[..., 1], float(horizon_dt)
+    )
+    return np.stack((ax, ay), axis=-1), np.stack((bx, by), axis=-1)
+
+
+def worst_case_cost(u, y, v, z, horizon_dt: float, w_max: float, variant: str = "worst"):
+    """``J_worst(u)`` for commands ``u`` at UAV states ``(y, v)`` and target position ``z``."""
+    a, b = predicted_offsets(u, y, v, z, horizon_dt)
+    dw = horizon_dt * w_max
+    return (
+        (a * a).sum(-1)
+        + (b * b).sum(-1)
+        + _sign(variant) * 2.0 * dw * _norm(a + b)
+        + 2.0 * dw * dw
+    )
+
+
+def worst_case_cost_grad(u, y, v, z, horizon_dt: float, w_max: float, variant: str = "worst"):
+    """Gradient of :func:`worst_case_cost` with respect to ``u`` (a subgradient at a kink)."""
+    a, b = predicted_offsets(u, y, v, z, horizon_dt)
+    dt2 = horizon_dt * horizon_dt
+    ab = a + b
+    n = np.maximum(_norm(ab), _TINY)[..., None]
+    return -2.0 * dt2 * b - _sign(variant) * 2.0 * horizon_dt * w_max * dt2 * ab / n
+
+
+def quadratic_form(y, v, z, horizon_dt: float, w_max: float):
+    """``(p, q, lam)`` with ``J_worst = Dt^4 (|u - p|^2 + lam |u - q|) + const``."""
+    dt = horizon_dt
+    d = z - y
+    p = (d - 2.0 * dt * v) / (dt * dt)
+    q = (2.0 * d - 3.0 * dt * v) / (dt * dt)
+    return p, q, 2.0 * w_max / dt
+
+
+def unconstrained_minimiser(y, v, z, horizon_dt: float, w_max: float):
+    """Closed-form ``argmin_u J_worst(u)`` with no constraints.
+
+    ``u = q`` if ``|p - q| <= lam/2``, else ``p + (lam/2) (q - p)/|q - p|``.
+    """
+    p, q, lam = quadratic_form(y, v, z, horizon_dt, w_max)
+    d = q - p
+    n = _norm(d)
+    at_q = n <= 0.5 * lam
+    step = (0.5 * lam / np.maximum(n, _TINY))[..., None] * d
+    return np.where(at_q[..., None], q, p + step)
+
+
+def worst_case_heading(u, y, v, z, horizon_dt: float, agent_axis: int | None = None):
+    """Unit target heading that maximises the worst-case cost.
+
+    For one UAV, ``(a + b)/|a + b|``. With ``agent_axis`` (the axis of ``u, y, v`` that
+    indexes UAVs, counted among the leading dimensions) it maximises the *sum* of the
+    UAVs' costs, which is linear in the heading: ``sum_i (a_i + b_i)`` normalised. ``z``
+    must then lack that axis. Where the sum vanishes, the heading is +x.
+    """
+    a, b = predicted_offsets(u, y, v, z if agent_axis is None else np.expand_dims(z, agent_axis), horizon_dt)
+    s = a + b
+    if agent_axis is not None:
+        s = s.sum(axis=agent_axis)
+    n = _norm(s)
+    safe = n > _TINY
+    out = np.where(safe[..., None], s / np.where(safe, n, 1.0)[..., None], 0.0)
+    out[..., 0] = np.where(safe, out[..., 0], 1.0)
+    return out
