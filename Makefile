@@ -1,0 +1,38 @@
+# Setup is two commands on a fresh machine: `make demo` and `make test`.
+# Both create .venv if it is missing and install the project into it, with torch pinned
+# to the CPU build (constraints.txt) and installed before anything that depends on it.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PIP := $(BIN)/pip install -c constraints.txt
+
+.PHONY: demo test test-slow lint bench install clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(PIP) -q torch==2.13.0
+	$(PIP) -q -e '.[all]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/uav-pursuit compare --demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(BIN)/ruff check uav_pursuit_env baselines training tests benchmarks
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_env.py
+	$(BIN)/python benchmarks/bench_baseline.py
+
+clean:
+	rm -rf $(VENV) results runs .pytest_cache .hypothesis

@@ -1,0 +1,317 @@
+"""UAV Pursuit: collision-avoiding worst-case target tracking by fixed-wing UAVs.
+
+Several UAVs at constant altitude (2-D double integrators with body-frame acceleration
+limits, a speed band and a minimum turn radius) keep a ground vehicle in view. The
+vehicle may stop, reverse and run in any direction; by default it evades in the worst
+case. This is the PettingZoo *parallel* env; :mod:`uav_pursuit_env.vector` is the native
+Stable-Baselines3 VecEnv over the same batched core.
+
+=====================  ==========================================================
+Import                 ``from uav_pursuit_env import uav_pursuit_v0``
+Registered as          ``pettingzoo.make("parallel", "uav_pursuit/UAVPursuit-v0")``
+Actions                continuous
+Parallel API           yes
+Manual control         no
+Agents                 ``uav_0 … uav_{N-1}`` (+ ``target`` when ``evader="agent"``)
+Agents count           ``n_uavs`` (+1)
+Action shape           ``(2,)``
+Action values          ``Box(-1, 1, (2,), float32)``
+Observation shape      ``(7 + 5K,)``, ``K = min(k_neighbors, n_uavs - 1)``
+                       (``target``: ``(2 + 4 n_uavs,)``)
+Observation values     ``Box(-inf, inf)`` float32, scaled to O(1)
+State shape            ``(4 n_uavs + 5,)``
+=====================  ==========================================================
+
+Actions
+-------
+A UAV's action is a normalised body-frame command ``(longitudinal, lateral)``. Each
+axis maps piecewise-linearly onto the acceleration box (eq. 5): ``0`` is zero
+acceleration, ``+1`` the upper limit (``ux_max``, ``uy_max``), ``-1`` the lower
+(``ux_min``, ``uy_min``). Values outside ``[-1, 1]`` are clipped, as Box semantics
+expect. The command is then projected onto the feasible set of the step (turn radius,
+eq. 7, and the speed band after the step, eq. 6; see :mod:`uav_pursuit_env.dynamics`):
+the lateral part is clipped first, then the longitudinal part. The acceleration actually
+applied (global frame, m/s²) is ``infos[agent]["accel"]`` and the size of the correction
+``infos[agent]["clip"]``. NaN/inf, a wrong shape, a missing or unknown agent key raise
+``ValueError`` and leave the env unchanged.
+
+The ``target`` agent (``evader="agent"``) commands its velocity in the global frame:
+``w = w_max * a`` with ``a`` clipped to the unit disc.
+
+Observations
+------------
+Per UAV ``i`` (body frame of ``i``; ``P = obs_pos_scale``, ``V = obs_vel_scale``):
+
+=============  ==================================================================
+index          content
+=============  ==================================================================
+0:2            target position relative to the UAV, ``R_i (z - y_i) / P``
+2:4            target velocity relative to the UAV, ``R_i (w - v_i) / V``
+4              own airspeed ``|v_i| / V``
+5:7            own heading ``(cos phi_i, sin phi_i)`` (global frame)
+7+5j : 9+5j    j-th nearest other UAV's position ``R_i (y_j - y_i) / P``
+9+5j : 11+5j   its relative velocity ``R_i (v_j - v_i) / V``
+11+5j          mask: 1 if within ``sensing_range``, else 0 (slot zeroed)
+=============  ==================================================================
+
+``R_i`` rotates global vectors into the body frame (x along the velocity, y left).
+The scales are public config fields, so a scripted policy can decode everything it
+needs from one UAV's own observation (``baselines.CollisionAvoidanceTracker`` does).
+
+Rewards
+-------
+Per UAV per step: ``-mean_{step} |y_i - z|^2 / reward_distance_scale^2`` (the exact
+step average of the squared target distance), minus ``sep_penalty * (1 - d_ij /
+safety_distance)^2`` for every other UAV closer than ``safety_distance``, minus
+``collision_penalty`` if any is closer than ``collision_distance``. Separations are the
+minimum over the step (checked at ``separation_substeps`` inner instants). The target
+agent receives the mean tracking term with a plus sign.
+
+Metrics (``infos``, every step; computed independently of the reward)
+---------------------------------------------------------------------
+``tracking_cost`` (∫|y-z|² dt, eq. 1, m²·s, per UAV), ``rms_distance`` (m),
+``min_separation`` (closest inter-UAV distance so far, m), ``collisions`` (UAV pairs
+below ``collision_distance``, summed over steps), ``clip`` and ``clip_total``
+(m/s²), ``accel`` (applied acceleration), ``step``.
+
+Arguments
+---------
+``parallel_env(config=None, render_mode=None, **overrides)``: ``config`` is a
+:class:`~uav_pursuit_env.config.UAVPursuitConfig` or a dict; keyword ``overrides`` are
+merged into it. Unknown keys raise ``TypeError``, impossible values ``ValueError``.
+The fields (defaults are the paper's values where it has one):
+
+* ``n_uavs=2``, ``k_neighbors=4``, ``sensing_range=inf``
+* ``v_min=20``, ``v_max=40`` (m/s), ``r_min=400`` (m)
+* ``ux_min=-1``, ``ux_max=10``, ``uy_min=-2``, ``uy_max=2`` (m/s²)
+* ``w_max=60/3.6`` (m/s); ``evader``: ``worst_case`` (default; at ``w_max`` along the
+  heading maximising the sum of the UAVs' worst-case costs, given their commands),
+  ``random_heading`` (fresh uniform heading at ``w_max`` every step, [11]'s Monte
+  Carlo), ``stationary_then_dash`` (still for the first half, then +x at ``w_max``,
+  paper Fig. 2), ``stationary``, ``agent`` (a PettingZoo agent named ``target``)
+* ``horizon_dt=2`` (s, the controller interval), ``dt=2`` (s, the simulation step),
+  ``max_cycles=100`` (steps; 200 s)
+* ``scenario``: ``random`` ([11]: UAVs uniform in ±100 m, uniform heading, 25 m/s;
+  target in ±200 m), ``head_on`` (paper Fig. 2: 2 UAVs 1 km apart at 25 m/s, target at
+  the centre), ``ring`` (N UAVs on a ``ring_radius`` circle heading to the target);
+  ``init_speed=25``, ``uav_spawn_half_width=100``, ``target_spawn_half_width=200``,
+  ``head_on_distance=1000``, ``ring_radius=1000``
+* reward: ``reward_distance_scale=1000``, ``safety_distance=200``, ``sep_penalty=1``,
+  ``collision_penalty=10``, ``collision_distance=20``, ``terminate_on_collision=False``
+* ``obs_pos_scale=1000``, ``obs_vel_scale=40``, ``separation_substeps=4``
+* ``render_size=400`` (px), ``render_view=2500`` (m, half width)
+
+``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
+(N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds
+must lie in ``[v_min, v_max]``); other option keys are ignored.
+
+Episode end
+-----------
+* Termination: only with ``terminate_on_collision=True``, at the first step in which
+  two UAVs come within ``collision_distance`` (all agents terminate).
+* Truncation: after ``max_cycles`` steps (all agents).
+
+Version history
+---------------
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec, wrappers
+
+from .config import UAVPursuitConfig, resolve_config
+from .core import OWN_DIM, UAVPursuitCore, obs_dim, state_dim, target_obs_dim
+
+TARGET = "target"
+
+
+def _obs_space(cfg: UAVPursuitConfig) -> spaces.Box:
+    d = obs_dim(cfg)
+    low = np.full(d, -np.inf, dtype=np.float32)
+    high = np.full(d, np.inf, dtype=np.float32)
+    low[4] = 0.0  # speed
+    low[5:7], high[5:7] = -1.0, 1.0  # heading
+    low[OWN_DIM + 4 :: 5], high[OWN_DIM + 4 :: 5] = 0.0, 1.0  # masks
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+class UAVPursuitParallelEnv(ParallelEnv):
+    """PettingZoo ParallelEnv: a thin ``E = 1`` adapter over :class:`UAVPursuitCore`."""
+
+    metadata = {
+        "name": "uav_pursuit_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
+        self.config = cfg = resolve_config(config, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.core = UAVPursuitCore(cfg, num_envs=1)
+        self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
+        self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
+        self.agents: list[str] = []
+        uav_obs = _obs_space(cfg)
+        act = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_spaces = {a: uav_obs for a in self.uav_agents}
+        self.action_spaces = {a: act for a in self.uav_agents}
+        if cfg.agent_target:
+            self.observation_spaces[TARGET] = spaces.Box(-np.inf, np.inf, (target_obs_dim(cfg),), np.float32)
+            self.action_spaces[TARGET] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(cfg),), np.float32)
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    @property
+    def max_num_agents(self) -> int:
+        return len(self.possible_agents)
+
+    # ------------------------------------------------------------------------------ api
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        state = None
+        if options is not None:
+            if not isinstance(options, dict):
+                raise ValueError(f"options must be a dict or None, got {type(options)}")
+            state = options.get("state")
+            if state is not None:
+                self.core.check_state(state)  # validate before reseeding anything
+        if seed is not None:
+            self.core.seed(seed)
+        obs = self.core.reset(state=state)
+        self.agents = self.possible_agents[:]
+        self._trail = [self._positions()]
+        return self._obs_dict(obs), self._info_dict()
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        a, ta = self._check_actions(actions)
+        res = self.core.step(a, ta)
+        rewards = {ag: float(res.rewards[0, i]) for i, ag in enumerate(self.uav_agents)}
+        if self.config.agent_target:
+            rewards[TARGET] = float(res.target_reward[0])
+        term, trunc = bool(res.terminated[0]), bool(res.truncated[0])
+        terminations = dict.fromkeys(self.agents, term)
+        truncations = dict.fromkeys(self.agents, trunc)
+        obs, infos = self._obs_dict(res.obs), self._info_dict()
+        self._trail.append(self._positions())
+        if term or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        return self.core.state()[0]
+
+    # ------------------------------------------------------------------------------ helpers
+    def _check_actions(self, actions):
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions)}")
+        missing = [ag for ag in self.agents if ag not in actions]
+        unknown = [ag for ag in actions if ag not in self.agents]
+        if missing or unknown:
+            raise ValueError(f"actions: missing agents {missing}, unknown agents {unknown}")
+        arr = np.empty((1, self.config.n_uavs, 2))
+        for i, ag in enumerate(self.uav_agents):
+            arr[0, i] = self._one_action(ag, actions[ag])
+        ta = self._one_action(TARGET, actions[TARGET])[None] if self.config.agent_target else None
+        self.core.check_actions(arr)
+        return arr, ta
+
+    @staticmethod
+    def _one_action(agent, act) -> np.ndarray:
+        x = np.asarray(act, dtype=np.float64)
+        if x.shape != (2,):
+            raise ValueError(f"action of {agent!r} must have shape (2,), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"action of {agent!r} must be finite, got {x}")
+        return x
+
+    def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        out = {ag: obs[0, i] for i, ag in enumerate(self.uav_agents)}
+        if self.config.agent_target:
+            out[TARGET] = self.core.target_observe()[0]
+        return out
+
+    def _info_dict(self) -> dict[str, dict]:
+        m = self.core.metrics()
+        ms = float(m["min_separation"][0])
+        coll = int(m["collisions"][0])
+        infos = {}
+        for i, ag in enumerate(self.uav_agents):
+            infos[ag] = {
+                "accel": self.core.accel[0, i].copy(),
+                "clip": float(m["clip"][0, i]),
+                "clip_total": float(m["clip_total"][0, i]),
+                "tracking_cost": float(m["tracking_cost"][0, i]),
+                "rms_distance": float(m["rms_distance"][0, i]),
+                "min_separation": ms,
+                "collisions": coll,
+                "step": int(m["steps"][0]),
+            }
+        if self.config.agent_target:
+            infos[TARGET] = {
+                "tracking_cost": float(m["tracking_cost"][0].mean()),
+                "min_separation": ms,
+                "collisions": coll,
+                "step": int(m["steps"][0]),
+            }
+        return infos
+
+    def _positions(self) -> np.ndarray:
+        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
+
+    # ------------------------------------------------------------------------------ render
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from .render import render_frame, show_human
+
+        frame = render_frame(
+            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
+            step=int(self.core.steps[0]),
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        self._renderer = show_human(frame, self._renderer)
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            from .render import close_human
+
+            close_human(self._renderer)
+            self._renderer = None
+
+
+def parallel_env(config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
+    """The PettingZoo ParallelEnv; keyword ``overrides`` are merged into ``config``."""
+    return UAVPursuitParallelEnv(config, render_mode=render_mode, **overrides)
+
+
+def raw_env(config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
+    """The AEC env (``parallel_to_aec``) without the order-enforcing wrappers."""
+    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+
+
+def env(config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
+    """The AEC env with PettingZoo's standard wrappers (the default ``env`` factory)."""
+    e = raw_env(config, render_mode=render_mode, **overrides)
+    return wrappers.OrderEnforcingWrapper(e)

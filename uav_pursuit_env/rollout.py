@@ -1,0 +1,147 @@
+"""Seeded, batched evaluation rollouts shared by the baseline experiments and ``compare``.
+
+A *suite* is a list of integer seeds. Seed ``s`` fixes episode ``s``'s initial state
+(the config's scenario drawn from ``numpy.random.default_rng(s)``), independently of
+the batch it runs in; the evader's randomness (``random_heading``) comes from one
+generator seeded with ``evader_seed`` and is the same for every policy run on the same
+suite. So every policy faces exactly the same scenarios.
+
+A *policy* maps a batch of observations ``(E, N, D)`` to actions ``(E, N, 2)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import UAVPursuitConfig
+from .core import UAVPursuitCore
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def suite_initial_states(cfg: UAVPursuitConfig, seeds: Sequence[int]) -> dict:
+    """Initial states ``(E, …)`` for the suite: episode ``k`` from ``default_rng(seeds[k])``."""
+    probe = UAVPursuitCore(cfg, num_envs=1)
+    parts = []
+    for s in seeds:
+        probe.seed(int(s))
+        parts.append(probe.sample_scenario(1))
+    return {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
+
+
+@dataclass
+class RolloutResult:
+    """Per-episode metrics (arrays of length E) and, if recorded, the trajectories."""
+
+    tracking_cost: np.ndarray  # mean over UAVs of ∫|y - z|^2 dt, m^2 s
+    rms_distance: np.ndarray  # mean over UAVs, m
+    min_separation: np.ndarray  # m (inf with one UAV)
+    collisions: np.ndarray  # pair-steps below collision_distance
+    returns: np.ndarray  # mean over UAVs of the summed reward
+    decision_time: float  # seconds of policy compute per UAV decision
+    seeds: list = field(default_factory=list)
+    uav_pos: np.ndarray | None = None  # (T+1, E, N, 2)
+    uav_vel: np.ndarray | None = None  # (T+1, E, N, 2)
+    target_pos: np.ndarray | None = None  # (T+1, E, 2)
+
+    def summary(self) -> dict:
+        """Mean ± std of the cost and RMS distance; mean, std and worst min separation."""
+        ms = self.min_separation
+        return {
+            "episodes": int(len(self.tracking_cost)),
+            "tracking_cost_mean": float(np.mean(self.tracking_cost)),
+            "tracking_cost_std": float(np.std(self.tracking_cost)),
+            "rms_distance_mean": float(np.mean(self.rms_distance)),
+            "rms_distance_std": float(np.std(self.rms_distance)),
+            "min_separation_mean": float(np.mean(ms)),
+            "min_separation_std": float(np.std(ms)),
+            "min_separation_worst": float(np.min(ms)),
+            "collisions": int(np.sum(self.collisions)),
+            "episodes_with_collision": int(np.sum(self.collisions > 0)),
+            "return_mean": float(np.mean(self.returns)),
+            "decision_time_us": 1e6 * float(self.decision_time),
+        }
+
+
+def rollout(
+    cfg: UAVPursuitConfig,
+    policy: Policy,
+    seeds: Sequence[int],
+    evader_seed: int = 0,
+    record: bool = False,
+    progress: bool = False,
+    desc: str = "rollout",
+) -> RolloutResult:
+    """Run ``policy`` for one full episode per seed, all envs batched in one core."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("the suite needs at least one seed")
+    core = UAVPursuitCore(cfg, num_envs=len(seeds), seed=evader_seed)
+    obs = core.reset(state=suite_initial_states(cfg, seeds))
+    E, N = core.E, core.N
+    returns = np.zeros((E, N))
+    traj_p, traj_v, traj_t = [core.pos.copy()], [core.vel.copy()], [core.tpos.copy()]
+    alive = np.ones(E, dtype=bool)
+    final = None
+    t_policy = 0.0
+    steps = range(cfg.max_cycles)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc=desc, leave=False)
+    for _ in steps:
+        t0 = time.perf_counter()
+        act = np.asarray(policy(obs), dtype=np.float64).reshape(E, N, 2)
+        t_policy += time.perf_counter() - t0
+        res = core.step(act)
+        returns += res.rewards * alive[:, None]
+        obs = res.obs
+        if record:
+            traj_p.append(core.pos.copy())
+            traj_v.append(core.vel.copy())
+            traj_t.append(core.tpos.copy())
+        done = (res.terminated | res.truncated) & alive
+        if done.any():
+            m = core.metrics()
+            if final is None:
+                final = {k: np.array(v, copy=True) for k, v in m.items()}
+            else:
+                for k in final:
+                    final[k][done] = m[k][done]
+            alive &= ~done
+        if not alive.any():
+            break
+    m = final if final is not None else core.metrics()
+    return RolloutResult(
+        tracking_cost=m["tracking_cost"].mean(-1),
+        rms_distance=m["rms_distance"].mean(-1),
+        min_separation=m["min_separation"],
+        collisions=m["collisions"],
+        returns=returns.mean(-1),
+        decision_time=t_policy / max(1, core.steps.max() * E * N),
+        seeds=seeds,
+        uav_pos=np.stack(traj_p) if record else None,
+        uav_vel=np.stack(traj_v) if record else None,
+        target_pos=np.stack(traj_t) if record else None,
+    )
+
+
+def episode_frames(cfg: UAVPursuitConfig, result: RolloutResult, episode: int = 0, every: int = 1):
+    """``rgb_array`` frames of one recorded episode of ``result``."""
+    from .render import render_frame
+
+    if result.uav_pos is None:
+        raise ValueError("rollout(..., record=True) is needed for frames")
+    frames = []
+    T = result.uav_pos.shape[0]
+    trail = np.concatenate((result.uav_pos[:, episode], result.target_pos[:, episode, None]), axis=1)
+    for t in range(0, T, every):
+        frames.append(
+            render_frame(result.uav_pos[t, episode], result.uav_vel[t, episode], result.target_pos[t, episode],
+                         trail[: t + 1], cfg, step=t)
+        )
+    return frames
