@@ -13,6 +13,10 @@ reached at ``e = (a + b)/|a + b|``: the target runs away from the mean of the UA
 predicted positions. ``J_worst`` is convex in ``u``. All functions broadcast over leading
 dimensions (arrays with a trailing dimension of 2).
 
+Each formula is written once, component-wise, in a numba-compiled ``_xy`` kernel that
+takes scalars or arrays (the pattern of :mod:`.dynamics`); the NumPy functions are thin
+wrappers, and compiled code (the core, the baseline's solvers) calls the kernels directly.
+
 ``variant="ref11"`` reproduces the example code of [11], which puts a minus in front of
 the norm term (the *best* case over theta); it is not convex and not the default.
 """
@@ -56,16 +60,26 @@ def predicted_offsets(u, y, v, z, horizon_dt: float):
     return np.stack((ax, ay), axis=-1), np.stack((bx, by), axis=-1)
 
 
+@njit(cache=True, error_model="numpy")
+def worst_case_cost_xy(ux, uy, yx, yy, vx, vy, zx, zy, horizon_dt, w_max, sign=1.0):
+    """Component-wise ``J_worst`` (scalars or arrays; numba code calls it on scalars).
+    ``sign = -1`` gives the ``ref11`` variant."""
+    ax, ay, bx, by = predicted_offsets_xy(ux, uy, yx, yy, vx, vy, zx, zy, horizon_dt)
+    dw = horizon_dt * w_max
+    sx, sy = ax + bx, ay + by
+    norm = np.sqrt(sx * sx + sy * sy)
+    return ax * ax + ay * ay + bx * bx + by * by + sign * 2.0 * dw * norm + 2.0 * dw * dw
+
+
 def worst_case_cost(u, y, v, z, horizon_dt: float, w_max: float, variant: str = "worst"):
     """``J_worst(u)`` for commands ``u`` at UAV states ``(y, v)`` and target position ``z``."""
-    a, b = predicted_offsets(u, y, v, z, horizon_dt)
-    dw = horizon_dt * w_max
-    return (
-        (a * a).sum(-1)
-        + (b * b).sum(-1)
-        + _sign(variant) * 2.0 * dw * _norm(a + b)
-        + 2.0 * dw * dw
+    sign = _sign(variant)
+    u, y, v, z = (np.asarray(x, dtype=float) for x in (u, y, v, z))
+    out = worst_case_cost_xy(
+        u[..., 0], u[..., 1], y[..., 0], y[..., 1], v[..., 0], v[..., 1], z[..., 0], z[..., 1],
+        float(horizon_dt), float(w_max), sign,
     )
+    return np.asarray(out, dtype=float)[()]
 
 
 def worst_case_cost_grad(u, y, v, z, horizon_dt: float, w_max: float, variant: str = "worst"):
@@ -77,13 +91,47 @@ def worst_case_cost_grad(u, y, v, z, horizon_dt: float, w_max: float, variant: s
     return -2.0 * dt2 * b - _sign(variant) * 2.0 * horizon_dt * w_max * dt2 * ab / n
 
 
+@njit(cache=True, error_model="numpy")
+def quadratic_form_xy(yx, yy, vx, vy, zx, zy, horizon_dt, w_max):
+    """Component-wise ``(p_x, p_y, q_x, q_y, lam)`` of :func:`quadratic_form`."""
+    dt = horizon_dt
+    dx, dy = zx - yx, zy - yy
+    h2 = dt * dt
+    return (
+        (dx - 2.0 * dt * vx) / h2,
+        (dy - 2.0 * dt * vy) / h2,
+        (2.0 * dx - 3.0 * dt * vx) / h2,
+        (2.0 * dy - 3.0 * dt * vy) / h2,
+        2.0 * w_max / dt,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def quadratic_form_cost_xy(ux, uy, px, py, qx, qy, lam):
+    """``|u - p|^2 + lam |u - q|``: ``(J_worst - const) / Dt^4`` (see :func:`quadratic_form`).
+    Better conditioned than ``J_worst`` itself for comparing commands."""
+    ex, ey = ux - px, uy - py
+    fx, fy = ux - qx, uy - qy
+    return ex * ex + ey * ey + lam * np.sqrt(fx * fx + fy * fy)
+
+
+@njit(cache=True, error_model="numpy")
+def quadratic_form_minimiser_xy(px, py, qx, qy, lam):
+    """Closed-form ``argmin_u |u - p|^2 + lam |u - q|``: ``q`` if ``|q - p| <= lam/2``,
+    else ``p + (lam/2) (q - p)/|q - p|`` (branch-free, scalars or arrays)."""
+    dx, dy = qx - px, qy - py
+    n = np.sqrt(dx * dx + dy * dy)
+    k = np.minimum(0.5 * lam / np.maximum(n, _TINY), 1.0)
+    return px + k * dx, py + k * dy
+
+
 def quadratic_form(y, v, z, horizon_dt: float, w_max: float):
     """``(p, q, lam)`` with ``J_worst = Dt^4 (|u - p|^2 + lam |u - q|) + const``."""
-    dt = horizon_dt
-    d = z - y
-    p = (d - 2.0 * dt * v) / (dt * dt)
-    q = (2.0 * d - 3.0 * dt * v) / (dt * dt)
-    return p, q, 2.0 * w_max / dt
+    y, v, z = (np.asarray(x, dtype=float) for x in (y, v, z))
+    px, py, qx, qy, lam = quadratic_form_xy(
+        y[..., 0], y[..., 1], v[..., 0], v[..., 1], z[..., 0], z[..., 1], float(horizon_dt), float(w_max)
+    )
+    return np.stack((px, py), axis=-1), np.stack((qx, qy), axis=-1), lam
 
 
 def unconstrained_minimiser(y, v, z, horizon_dt: float, w_max: float):
@@ -92,11 +140,7 @@ def unconstrained_minimiser(y, v, z, horizon_dt: float, w_max: float):
     ``u = q`` if ``|p - q| <= lam/2``, else ``p + (lam/2) (q - p)/|q - p|``.
     """
     p, q, lam = quadratic_form(y, v, z, horizon_dt, w_max)
-    d = q - p
-    n = _norm(d)
-    at_q = n <= 0.5 * lam
-    step = (0.5 * lam / np.maximum(n, _TINY))[..., None] * d
-    return np.where(at_q[..., None], q, p + step)
+    return np.stack(quadratic_form_minimiser_xy(p[..., 0], p[..., 1], q[..., 0], q[..., 1], lam), axis=-1)
 
 
 def worst_case_heading(u, y, v, z, horizon_dt: float, agent_axis: int | None = None):
