@@ -129,7 +129,8 @@ def quadratic_form(y, v, z, horizon_dt: float, w_max: float):
     """``(p, q, lam)`` with ``J_worst = Dt^4 (|u - p|^2 + lam |u - q|) + const``."""
     y, v, z = (np.asarray(x, dtype=float) for x in (y, v, z))
     px, py, qx, qy, lam = quadratic_form_xy(
-        y[..., 0], y[..., 1], v[..., 0], v[..., 1], z[..., 0], z[..., 1], float(horizon_dt), float(w_max)
+        y[..., 0], y[..., 1], v[..., 0], v[..., 1], z[..., 0], z[..., 1],
+        float(horizon_dt), float(w_max),
     )
     return np.stack((px, py), axis=-1), np.stack((qx, qy), axis=-1), lam
 
@@ -140,7 +141,8 @@ def unconstrained_minimiser(y, v, z, horizon_dt: float, w_max: float):
     ``u = q`` if ``|p - q| <= lam/2``, else ``p + (lam/2) (q - p)/|q - p|``.
     """
     p, q, lam = quadratic_form(y, v, z, horizon_dt, w_max)
-    return np.stack(quadratic_form_minimiser_xy(p[..., 0], p[..., 1], q[..., 0], q[..., 1], lam), axis=-1)
+    ux, uy = quadratic_form_minimiser_xy(p[..., 0], p[..., 1], q[..., 0], q[..., 1], lam)
+    return np.stack((ux, uy), axis=-1)
 
 
 def worst_case_heading(u, y, v, z, horizon_dt: float, agent_axis: int | None = None):
