@@ -1,0 +1,193 @@
+"""training/: train end to end on a tiny budget, resume, checkpoints, reload, compare."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)
+
+from training import hyperparams as H  # noqa: E402
+from training.train import latest_checkpoint, main  # noqa: E402
+
+TINY = """
+algo: ppo
+n_envs: 2
+n_timesteps: 512
+checkpoint_freq: 256
+normalize: true
+policy_kwargs: {net_arch: [16, 16], activation_fn: relu}
+n_steps: 32
+batch_size: 64
+n_epochs: 1
+env: {max_cycles: 20}
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("train")
+    (d / "tiny.yaml").write_text(TINY)
+    run = d / "run"
+    argv = ["--hyperparams", str(d / "tiny.yaml"), "--out", str(run), "--seed", "3"]
+    argv.append("--no-progress")
+    assert main(argv) == 0
+    return run
+
+
+def test_train_writes_the_run_folder(tiny_run):
+    import yaml
+
+    for f in ("config.yaml", "config.json", "model.zip", "vecnormalize.pkl", "train_info.json"):
+        assert (tiny_run / f).exists(), f
+    cfg = yaml.safe_load((tiny_run / "config.yaml").read_text())
+    assert cfg["seed"] == 3 and cfg["env"]["max_cycles"] == 20 and cfg["env"]["n_uavs"] == 2
+    assert cfg["hyperparams"]["policy_kwargs"] == {"net_arch": [16, 16], "activation_fn": "relu"}
+    steps, ck = latest_checkpoint(tiny_run)
+    assert steps >= 512 and ck.exists()
+    assert ck.with_name(f"vecnormalize_{steps:012d}.pkl").exists()
+    assert list((tiny_run / "tb").rglob("events.out.tfevents.*"))
+    info = json.loads((tiny_run / "train_info.json").read_text())
+    assert info["total_steps"] >= 512 and info["wall_time_s"] > 0
+
+
+def test_tensorboard_has_env_metrics(tiny_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ev = next((tiny_run / "tb").rglob("events.out.tfevents.*"))
+    acc = EventAccumulator(str(ev))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"env/tracking_cost", "env/min_separation_mean", "env/collisions"} <= tags
+
+
+def test_resume_continues_the_step_count(tiny_run, tmp_path):
+    import shutil
+
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (run / "model.zip").unlink()  # as if killed after the last checkpoint
+    steps0, _ = latest_checkpoint(run)
+    assert main(["--resume", str(run), "--total-timesteps", "1024", "--no-progress"]) == 0
+    info = json.loads((run / "train_info.json").read_text())
+    seg = info["segments"][-1]
+    assert seg["resumed"] and seg["start_steps"] == steps0 and seg["end_steps"] >= 1024
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == seg["end_steps"]
+    assert latest_checkpoint(run)[0] == seg["end_steps"]
+
+
+def test_resume_missing_or_corrupt_checkpoint_is_a_clear_error(tiny_run, tmp_path):
+    import shutil
+
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(["--resume", str(tmp_path / "nope")])
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    shutil.rmtree(run / "checkpoints")
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        main(["--resume", str(run)])
+    shutil.copytree(tiny_run / "checkpoints", run / "checkpoints")
+    _, ck = latest_checkpoint(run)
+    ck.write_bytes(b"not a zip file")
+    with pytest.raises(SystemExit, match="corrupt"):
+        main(["--resume", str(run)])
+
+
+def test_new_run_refuses_to_overwrite(tiny_run):
+    with pytest.raises(SystemExit, match="already holds a run"):
+        main(["--out", str(tiny_run), "--total-timesteps", "64"])
+
+
+def test_saved_model_reloads_and_predicts_the_same(tiny_run, tmp_path):
+    from stable_baselines3 import PPO
+
+    from training.policy import LearnedPolicy
+    from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+    venv = UAVPursuitVecEnv(num_envs=4, seed=1, max_cycles=20)
+    obs = venv.reset()
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [8]})
+    a0, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "m.zip")
+    a1, _ = PPO.load(tmp_path / "m.zip", device="cpu").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a0, a1)
+    # the run's model through LearnedPolicy (with its VecNormalize stats) is deterministic
+    # and matches SB3's own normalise-then-predict
+    import pickle
+
+    lp = LearnedPolicy(tiny_run)
+    with open(tiny_run / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    ref, _ = PPO.load(tiny_run / "model.zip", device="cpu").predict(
+        vn.normalize_obs(obs).astype(np.float32), deterministic=True)
+    got = lp(obs.reshape(4, 2, -1))
+    assert got.shape == (4, 2, 2)
+    np.testing.assert_allclose(got.reshape(-1, 2), ref, atol=1e-6)
+    np.testing.assert_array_equal(got, lp(obs.reshape(4, 2, -1)))
+
+
+def test_vecenv_marks_truncation():
+    from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+    venv = UAVPursuitVecEnv(num_envs=3, seed=0, max_cycles=5)
+    venv.reset()
+    for t in range(5):
+        obs, rew, dones, infos = venv.step(np.zeros((venv.num_envs, 2)))
+        if t < 4:
+            assert not dones.any()
+    assert dones.all()
+    for info in infos:
+        assert info["TimeLimit.truncated"] is True
+        assert info["terminal_observation"].shape == venv.observation_space.shape
+        assert set(info["episode_metrics"]) >= {"tracking_cost", "min_separation", "collisions"}
+    # the returned observation is the reset one, not the terminal one
+    assert not np.allclose(obs[0], infos[0]["terminal_observation"])
+
+
+def test_hyperparams_are_data_not_code(tmp_path):
+    import torch.nn as nn
+
+    hp = H.resolve(None, {"n_timesteps": "1e6", "policy_kwargs": {"activation_fn": "relu"}})
+    assert hp["n_timesteps"] == 1_000_000 and hp["algo"] == "ppo"
+    kw = H.algo_kwargs(hp)
+    assert kw["policy_kwargs"]["activation_fn"] is nn.ReLU
+    with pytest.raises(SystemExit, match="unknown activation_fn"):
+        H.algo_kwargs(H.resolve("ppo", {"policy_kwargs": {"activation_fn": "__import__('os')"}}))
+    with pytest.raises(SystemExit, match="unknown PPO hyperparameter"):
+        H.algo_kwargs(H.resolve("ppo", {"n_stepz": 3}))
+    assert callable(H.algo_kwargs(H.resolve("sac", {"learning_rate": "lin_1e-3"}))["learning_rate"])
+
+
+def test_compare_end_to_end_on_a_tiny_suite(tiny_run, tmp_path):
+    import argparse
+
+    from training.compare import add_compare_args
+    from training.compare import run as compare_run
+
+    baselines = pytest.importorskip("baselines")
+    alphas = "0,0.02" if hasattr(baselines, "CollisionAvoidanceTracker") else ""
+    suite = tmp_path / "tiny.json"
+    suite.write_text(json.dumps({"name": "tiny", "env": {"n_uavs": 2, "max_cycles": 20},
+                                 "seeds": [1, 2, 3]}))
+    p = argparse.ArgumentParser()
+    add_compare_args(p)
+    out = tmp_path / "cmp"
+    args = p.parse_args(["--suite", str(suite), "--alphas", alphas, "--models", str(tiny_run),
+                         "--out", str(out), "--gif-every", "5"])
+    rows = compare_run(args)
+    assert len(rows) == (2 if alphas else 0) + 1
+    for f in ("results.md", "results.csv", "cost_vs_separation.png", "config.json"):
+        assert (out / f).exists(), f
+    assert len(list(out.glob("anim_*.gif"))) == len(rows)
+    md = (out / "results.md").read_text()
+    assert "run" in md and "tracking cost" in md
+    learned = [r for r in rows if r["kind"] == "learned"][0]
+    assert learned["episodes"] == 3 and np.isfinite(learned["tracking_cost_mean"])

@@ -1,0 +1,32 @@
+"""``uav-pursuit train`` and ``uav-pursuit compare`` (heavy imports happen inside)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .train import run
+
+    run(args)
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .compare import run
+
+    run(args)
+    return 0
+
+
+def add_subcommands(sub) -> None:
+    from .compare import add_compare_args
+    from .train import add_train_args
+
+    p = sub.add_parser("train", help="train a shared UAV policy with SB3 (PPO or SAC)")
+    add_train_args(p)
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("compare", help="learned policies vs the scripted tracker on a seeded suite")
+    add_compare_args(p)
+    p.set_defaults(func=_compare)

@@ -1,0 +1,342 @@
+"""Learned policies against the paper's scripted tracker on one fixed, seeded suite.
+
+Usage (``uav-pursuit compare``)::
+
+    uav-pursuit compare --suite random_2uav --alphas 0,0.01,0.02,0.05 \\
+        --models ppo_2uav_worst_case,runs/my_run --out results/compare
+    uav-pursuit compare --demo          # what `make demo` runs
+
+A *suite* is ``training/suites/<name>.json`` (or any path): the env config overrides, the
+seeds (episode ``k`` starts from ``default_rng(seeds[k])``) and the evader seed, so every
+policy faces exactly the same scenarios (:mod:`uav_pursuit_env.rollout`). The suite
+decides the env; a model trained for another team size is skipped with a note.
+
+Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv``, ``results.md``
+(per policy: tracking cost mean ± std, RMS distance, minimum separation mean and worst,
+collisions, compute time per UAV decision, and the cost relative to the tracker at the
+reference alpha), ``cost_vs_separation.png`` (the tracker's alpha sweep as a curve,
+learned policies as points) and ``anim_<policy>.gif`` (the suite's first episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SUITES = Path(__file__).parent / "suites"
+DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
+DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
+DEMO_SUITES = ("random_2uav", "head_on", "random_5uav")
+REF_ALPHA = 0.02
+
+
+def load_suite(name_or_path: str | Path) -> dict[str, Any]:
+    p = Path(name_or_path)
+    if not p.exists():
+        p = SUITES / f"{name_or_path}.json"
+    if not p.exists():
+        names = sorted(f.stem for f in SUITES.glob("*.json"))
+        raise SystemExit(f"error: unknown suite {name_or_path!r}; bundled: {', '.join(names)}")
+    try:
+        suite = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"error: suite {p} is not valid JSON: {exc}") from None
+    if not suite.get("seeds"):
+        raise SystemExit(f"error: suite {p} has no seeds")
+    suite.setdefault("name", p.stem)
+    suite.setdefault("env", {})
+    suite.setdefault("evader_seed", 0)
+    return suite
+
+
+@dataclass
+class Entry:
+    name: str
+    kind: str  # "tracker" or "learned"
+    alpha: float | None
+    policy: Any
+    source: str = ""
+
+
+def _float_list(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x.strip()] if text else []
+
+
+def add_compare_args(p: argparse.ArgumentParser) -> None:
+    from uav_pursuit_env.cli import add_env_args
+
+    p.add_argument(
+        "--suite", default="random_2uav", help="suite name in training/suites or a JSON path"
+    )
+    p.add_argument(
+        "--alphas", default="0,0.01,0.02,0.05", help="tracker alphas, comma-separated ('' for none)"
+    )
+    p.add_argument("--r-th", type=float, default=1000.0, help="tracker's activation radius (m)")
+    p.add_argument(
+        "--models",
+        default="",
+        help="learned models: run folders, zips or pretrained names, comma-separated",
+    )
+    p.add_argument("--episodes", type=int, default=None, help="use only the suite's first N seeds")
+    p.add_argument("--out", type=Path, default=None, help="default results/compare/<suite>")
+    p.add_argument("--no-gif", action="store_true", help="skip the animations")
+    p.add_argument("--gif-every", type=int, default=2, help="keep every n-th frame in the GIFs")
+    p.add_argument(
+        "--demo",
+        action="store_true",
+        help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav",
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    add_env_args(p)
+
+
+def _tracker(cfg, alpha: float, r_th: float):
+    try:
+        from baselines import CollisionAvoidanceTracker
+    except ImportError as exc:
+        raise SystemExit(f"error: the scripted baseline is unavailable ({exc})") from None
+    return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th).act_batch
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def compare_suite(
+    suite: dict,
+    cfg,
+    alphas,
+    models,
+    out: Path,
+    r_th: float = 1000.0,
+    gif: bool = True,
+    gif_every: int = 2,
+    episodes: int | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run every policy on the suite; write the table, plot and GIFs; return the rows."""
+    from uav_pursuit_env.cli import prepare_out
+    from uav_pursuit_env.rollout import episode_frames, rollout
+
+    from .policy import LearnedPolicy
+
+    seeds = list(suite["seeds"])[: episodes or None]
+    entries: list[Entry] = [
+        Entry(f"tracker a={a:g}", "tracker", a, _tracker(cfg, a, r_th)) for a in alphas
+    ]
+    skipped = []
+    for m in models:
+        lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
+        tcfg = lp.env_config
+        if tcfg is not None and tcfg.n_uavs != cfg.n_uavs:
+            skipped.append(f"{lp.name} (trained with {tcfg.n_uavs} UAVs, suite has {cfg.n_uavs})")
+            continue
+        entries.append(Entry(lp.name, "learned", None, lp, str(lp.path)))
+    for s in skipped:
+        print(f"note: skipping {s}", file=sys.stderr)
+    if not entries:
+        raise SystemExit("error: nothing to compare (no alphas and no matching models)")
+    out = prepare_out(
+        out,
+        env=cfg,
+        suite={k: v for k, v in suite.items() if k != "seeds"},
+        seeds=seeds,
+        alphas=list(alphas),
+        r_th=r_th,
+        models=[e.source for e in entries if e.kind == "learned"],
+        skipped=skipped,
+    )
+    rows: list[dict[str, Any]] = []
+    for e in entries:
+        t0 = time.perf_counter()
+        res = rollout(
+            cfg,
+            e.policy,
+            seeds,
+            evader_seed=int(suite.get("evader_seed", 0)),
+            record=gif,
+            progress=progress,
+            desc=e.name,
+        )
+        s = res.summary()
+        rows.append(
+            {
+                "policy": e.name,
+                "kind": e.kind,
+                "alpha": e.alpha,
+                **s,
+                "wall_s": round(time.perf_counter() - t0, 2),
+                "source": e.source,
+            }
+        )
+        if gif:
+            from uav_pursuit_env.render import save_animation
+
+            frames = episode_frames(cfg, res, 0, every=max(1, gif_every))
+            save_animation(frames, out / f"anim_{_safe(e.name)}.gif", fps=10)
+    ref = next((r for r in rows if r["kind"] == "tracker" and r["alpha"] == REF_ALPHA), None)
+    for r in rows:
+        r["cost_vs_ref"] = (r["tracking_cost_mean"] / ref["tracking_cost_mean"]) if ref else None
+    write_tables(rows, out, suite["name"], len(seeds), ref is not None)
+    plot_scatter(rows, out / "cost_vs_separation.png", f"{suite['name']} ({len(seeds)} episodes)")
+    return rows
+
+
+COLUMNS = [
+    ("policy", "policy", "{}"),
+    ("tracking_cost_mean", "tracking cost mean (m²s)", "{:.4g}"),
+    ("tracking_cost_std", "± std", "{:.3g}"),
+    ("cost_vs_ref", f"cost / tracker a={REF_ALPHA:g}", "{:.3f}"),
+    ("rms_distance_mean", "RMS dist (m)", "{:.1f}"),
+    ("min_separation_mean", "min sep mean (m)", "{:.1f}"),
+    ("min_separation_worst", "min sep worst (m)", "{:.1f}"),
+    ("collisions", "collisions (pair-steps)", "{}"),
+    ("episodes_with_collision", "episodes w/ collision", "{}"),
+    ("decision_time_us", "µs / decision", "{:.2f}"),
+]
+
+
+def _fmt(fmt: str, v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float) and v == float("inf"):
+        return "inf"
+    return fmt.format(v)
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    head = "| " + " | ".join(c[1] for c in COLUMNS) + " |"
+    sep = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(COLUMNS))) + "|"
+    body = ["| " + " | ".join(_fmt(f, r.get(k)) for k, _, f in COLUMNS) + " |" for r in rows]
+    return "\n".join([head, sep, *body])
+
+
+def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool) -> None:
+    keys = [
+        "policy",
+        "kind",
+        "alpha",
+        "episodes",
+        "tracking_cost_mean",
+        "tracking_cost_std",
+        "cost_vs_ref",
+        "rms_distance_mean",
+        "rms_distance_std",
+        "min_separation_mean",
+        "min_separation_std",
+        "min_separation_worst",
+        "collisions",
+        "episodes_with_collision",
+        "return_mean",
+        "decision_time_us",
+        "wall_s",
+        "source",
+    ]
+    with open(out / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    md = [
+        f"# {suite_name}: {n} episodes",
+        "",
+        "Tracking cost: ∫|y − z|² dt per UAV (eq. 1), mean over UAVs; min sep: each episode's "
+        "closest inter-UAV distance; µs / decision: policy compute per UAV per step (batched "
+        "over the suite).",
+        "",
+        markdown_table(rows),
+        "",
+    ]
+    if not has_ref:
+        md.append(f"(no tracker at alpha={REF_ALPHA:g} in this run, so no relative cost)")
+    (out / "results.md").write_text("\n".join(md) + "\n")
+
+
+def plot_scatter(rows, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    tr = sorted((r for r in rows if r["kind"] == "tracker"), key=lambda r: r["alpha"])
+    if tr:
+        xs = [r["min_separation_mean"] for r in tr]
+        ys = [r["tracking_cost_mean"] for r in tr]
+        ax.plot(xs, ys, "-o", color="tab:blue", label="scripted tracker (alpha sweep)")
+        for r, x, y in zip(tr, xs, ys):
+            ax.annotate(
+                f"a={r['alpha']:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8
+            )
+    markers = "s^Dv<>P*X"
+    for k, r in enumerate(r for r in rows if r["kind"] == "learned"):
+        ax.plot(
+            r["min_separation_mean"],
+            r["tracking_cost_mean"],
+            markers[k % len(markers)],
+            ms=9,
+            label=f"{r['policy']}" + (f" ({r['collisions']} coll.)" if r["collisions"] else ""),
+        )
+    ax.set_xlabel("mean minimum separation (m)  → safer")
+    ax.set_ylabel("mean tracking cost (m² s)  ↓ better")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    import torch
+
+    from uav_pursuit_env.cli import env_config_from_args
+
+    from .policy import PRETRAINED, LearnedPolicy
+
+    torch.set_num_threads(max(1, int(args.threads)))
+    if args.demo:
+        out_root = args.out or Path("results/compare_demo")
+        models = [LearnedPolicy(m) for m in DEMO_MODELS if (PRETRAINED / m / "model.zip").exists()]
+        missing = [m for m in DEMO_MODELS if not (PRETRAINED / m / "model.zip").exists()]
+        if missing:
+            print(f"note: pretrained model(s) not shipped: {', '.join(missing)}", file=sys.stderr)
+        jobs = [(name, out_root / name) for name in DEMO_SUITES]
+        alphas = list(DEMO_ALPHAS)
+    else:
+        models = [m.strip() for m in args.models.split(",") if m.strip()]
+        alphas = _float_list(args.alphas)
+        jobs = [(args.suite, args.out)]
+    all_rows = []
+    for name, out in jobs:
+        suite = load_suite(name)
+        args._env_defaults = dict(suite["env"])
+        cfg = env_config_from_args(args)
+        out = Path(out or Path("results/compare") / _safe(suite["name"]))
+        t0 = time.perf_counter()
+        rows = compare_suite(
+            suite,
+            cfg,
+            alphas,
+            models,
+            out,
+            r_th=args.r_th,
+            gif=not args.no_gif,
+            gif_every=args.gif_every,
+            episodes=args.episodes,
+        )
+        n = min(len(suite["seeds"]), args.episodes or len(suite["seeds"]))
+        print(f"\n## {suite['name']} ({n} episodes, {time.perf_counter() - t0:.1f} s)\n")
+        print(markdown_table(rows))
+        print(
+            f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png"
+            + ("" if args.no_gif else ", anim_*.gif")
+        )
+        all_rows.extend({"suite": suite["name"], **r} for r in rows)
+    return all_rows

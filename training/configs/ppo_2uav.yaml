@@ -1,0 +1,18 @@
+# PPO, 2 UAVs, worst-case evader: the shipped `ppo_2uav_worst_case` model.
+# rl-baselines3-zoo style; plain YAML data (yaml.safe_load), nothing is eval-ed.
+algo: ppo
+n_envs: 16            # scenario copies; 32 sub-envs share the policy
+n_timesteps: 4.0e6    # agent-steps
+normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+checkpoint_freq: 250000
+policy: MlpPolicy
+policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
+n_steps: 128
+batch_size: 1024
+n_epochs: 5
+gamma: 0.98
+gae_lambda: 0.95
+learning_rate: 3.0e-4
+clip_range: 0.2
+ent_coef: 0.0
+env: {n_uavs: 2, evader: worst_case}

@@ -1,0 +1,184 @@
+"""Hyperparameter files in the rl-baselines3-zoo style, parsed safely.
+
+A file in ``training/configs/*.yaml`` is plain YAML data (``yaml.safe_load``; nothing is
+``eval``-ed). Recognised keys, all optional:
+
+* ``algo``: ``ppo`` or ``sac``;
+* ``n_envs``: copies of the scenario in the native VecEnv (sub-envs = ``n_envs * n_uavs``);
+* ``n_timesteps``: total agent-steps (``1e6`` and ``1.0e6`` both work);
+* ``normalize``: ``true``/``false`` or a dict of ``VecNormalize`` keywords;
+* ``checkpoint_freq``: agent-steps between checkpoints;
+* ``env``: a dict of env config overrides (``UAVPursuitConfig`` fields);
+* ``policy``: ``MlpPolicy`` (the default);
+* ``policy_kwargs``: e.g. ``{net_arch: [64, 64], activation_fn: tanh}``; the activation is
+  looked up by name in :data:`ACTIVATIONS`;
+* ``learning_rate``: a number or ``lin_<number>`` (linear decay to zero, as in the zoo);
+* everything else goes to the algorithm's constructor (``n_steps``, ``batch_size``,
+  ``gamma``, ...), after a check against its signature.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+ALGOS = ("ppo", "sac")
+
+#: Activation functions by name (YAML holds names, never code).
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
+
+#: Defaults per algorithm; a YAML file and the command line override them.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "ppo": {
+        "n_envs": 16,
+        "n_timesteps": 1_000_000,
+        "normalize": True,
+        "checkpoint_freq": 200_000,
+        "policy": "MlpPolicy",
+        "policy_kwargs": {"net_arch": [64, 64], "activation_fn": "tanh"},
+        "n_steps": 128,
+        "batch_size": 512,
+        "n_epochs": 10,
+        "gamma": 0.98,
+        "gae_lambda": 0.95,
+        "learning_rate": 3e-4,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+    },
+    "sac": {
+        "n_envs": 8,
+        "n_timesteps": 300_000,
+        "normalize": True,
+        "checkpoint_freq": 100_000,
+        "policy": "MlpPolicy",
+        "policy_kwargs": {"net_arch": [64, 64], "activation_fn": "relu"},
+        "buffer_size": 200_000,
+        "batch_size": 256,
+        "learning_starts": 2_000,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "gamma": 0.98,
+        "learning_rate": 3e-4,
+    },
+}
+
+#: Keys consumed by ``train`` itself rather than passed to the algorithm.
+META_KEYS = ("algo", "n_envs", "n_timesteps", "normalize", "checkpoint_freq", "env", "policy")
+
+
+def _number(value: Any, name: str) -> Any:
+    """YAML 1.1 reads ``1e6`` as a string; accept it as a number."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            raise SystemExit(
+                f"error: hyperparameter {name!r} must be a number, got {value!r}"
+            ) from None
+    return value
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a hyperparameter file (plain YAML mapping) with ``yaml.safe_load``."""
+    import yaml
+
+    path = Path(path)
+    if not path.exists():
+        bundled = Path(__file__).parent / "configs" / path.name
+        if path.parent == Path(".") and bundled.exists():
+            path = bundled
+        else:
+            raise SystemExit(f"error: hyperparameter file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise SystemExit(f"error: cannot parse {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise SystemExit(f"error: {path} must hold a mapping, got {type(data).__name__}")
+    return data
+
+
+def resolve(algo: str | None, file_data: dict[str, Any] | None) -> dict[str, Any]:
+    """Defaults of the algorithm < the file's values; returns a new plain dict."""
+    file_data = dict(file_data or {})
+    algo = (algo or file_data.get("algo") or "ppo").lower()
+    if algo not in ALGOS:
+        raise SystemExit(f"error: algo must be one of {ALGOS}, got {algo!r}")
+    hp = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULTS[algo].items()}
+    pk = dict(hp["policy_kwargs"])
+    pk.update(file_data.pop("policy_kwargs", None) or {})
+    hp.update(file_data)
+    hp["policy_kwargs"] = pk
+    hp["algo"] = algo
+    for key in (
+        "n_timesteps",
+        "n_envs",
+        "checkpoint_freq",
+        "buffer_size",
+        "learning_starts",
+        "n_steps",
+        "batch_size",
+    ):
+        if key in hp:
+            hp[key] = int(_number(hp[key], key))
+    return hp
+
+
+def algo_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """Constructor keywords for the SB3 algorithm, with names resolved to objects."""
+    import inspect
+
+    import torch.nn as nn
+    from stable_baselines3 import PPO, SAC
+
+    cls = {"ppo": PPO, "sac": SAC}[hp["algo"]]
+    acts = {
+        "tanh": nn.Tanh,
+        "relu": nn.ReLU,
+        "elu": nn.ELU,
+        "leaky_relu": nn.LeakyReLU,
+        "gelu": nn.GELU,
+        "silu": nn.SiLU,
+    }
+    kw = {k: v for k, v in hp.items() if k not in META_KEYS}
+    pk = dict(kw.pop("policy_kwargs", {}) or {})
+    if "activation_fn" in pk:
+        name = str(pk["activation_fn"]).lower().removeprefix("nn.")
+        if name not in acts:
+            raise SystemExit(
+                f"error: unknown activation_fn {pk['activation_fn']!r}; one of {sorted(acts)}"
+            )
+        pk["activation_fn"] = acts[name]
+    if "net_arch" in pk and isinstance(pk["net_arch"], dict) and hp["algo"] == "sac":
+        na = pk["net_arch"]  # SB3's SAC wants {pi: [...], qf: [...]}
+        pk["net_arch"] = {"pi": list(na.get("pi", [])), "qf": list(na.get("qf", na.get("vf", [])))}
+    kw["policy_kwargs"] = pk
+    lr = kw.get("learning_rate")
+    if isinstance(lr, str):
+        if lr.startswith("lin_"):
+            start = float(lr[4:])
+            kw["learning_rate"] = lambda progress: progress * start
+        else:
+            kw["learning_rate"] = float(_number(lr, "learning_rate"))
+    for key in ("clip_range",):
+        v = kw.get(key)
+        if isinstance(v, str) and v.startswith("lin_"):
+            start = float(v[4:])
+            kw[key] = lambda progress, s=start: progress * s
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(kw) - allowed)
+    if unknown:
+        raise SystemExit(
+            f"error: unknown {hp['algo'].upper()} hyperparameter(s): {', '.join(unknown)}"
+        )
+    for k, v in list(kw.items()):
+        if k in (
+            "gamma",
+            "gae_lambda",
+            "ent_coef",
+            "vf_coef",
+            "max_grad_norm",
+            "tau",
+        ) and isinstance(v, str):
+            kw[k] = v if (k == "ent_coef" and v.startswith("auto")) else float(_number(v, k))
+    return kw
