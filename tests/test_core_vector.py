@@ -65,7 +65,8 @@ def test_min_separation_sees_inside_the_step():
     """Head-on pass: the closest approach happens between step boundaries."""
     cfg = UAVPursuitConfig(scenario="head_on", evader="stationary", separation_substeps=9, dt=2.0)
     core = UAVPursuitCore(cfg, num_envs=1)
-    state = {"uav_pos": [[-520.0, 5.0], [520.0, -5.0]], "uav_vel": [[25.0, 0.0], [-25.0, 0.0]], "target_pos": [0.0, 0.0]}
+    state = {"uav_pos": [[-520.0, 5.0], [520.0, -5.0]], "uav_vel": [[25.0, 0.0], [-25.0, 0.0]],
+             "target_pos": [0.0, 0.0]}
     core.reset(state=state)
     for _ in range(12):
         core.step(np.zeros((1, 2, 2)))

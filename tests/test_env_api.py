@@ -106,7 +106,7 @@ def test_whole_episode_is_reproducible(kw):
 def test_truncation_and_termination_are_separate():
     env = U.parallel_env(max_cycles=3)
     env.reset(seed=0)
-    for k in range(3):
+    for _ in range(3):
         _, _, term, trunc, _ = env.step({a: np.zeros(2) for a in env.agents})
     assert all(trunc.values()) and not any(term.values()) and env.agents == []
 

@@ -95,7 +95,8 @@ def _render(args: argparse.Namespace) -> int:
     out = prepare_out(args.out, env=cfg, policy=args.policy, alpha=args.alpha, seed=args.seed)
     res = rollout(cfg, policy, [args.seed], record=True)
     save_animation(episode_frames(cfg, res, 0, every=args.every), out / f"episode.{args.format}", fps=args.fps)
-    plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], out / "trajectory.png", title=f"{args.policy}, seed {args.seed}")
+    title = f"{args.policy}, seed {args.seed}"
+    plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], out / "trajectory.png", title=title)
     (out / "metrics.json").write_text(json.dumps(res.summary(), indent=2) + "\n")
     print(json.dumps(res.summary(), indent=2))
     print(f"wrote {out}/episode.{args.format}, trajectory.png, metrics.json")

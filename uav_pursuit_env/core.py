@@ -28,9 +28,8 @@ Neighbours are sorted by distance at the end of the step; ties keep index order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -77,18 +76,25 @@ def _step_kernel(
     pos, vel, tpos, tvel, actions, w_given, worst_case, dt, horizon_dt, w_max, lim, taus,
     reward_scale2, safety, sep_penalty, collision_penalty, collision_distance,
     cost, min_sep, collisions, clip, clip_total, accel, dist, rewards, target_reward, collided,
+    K, P, V, sensing_range, obs,
 ):  # pragma: no cover - compiled
     E, N = pos.shape[0], pos.shape[1]
     ux = np.empty(N)
     uy = np.empty(N)
     hit = np.zeros(N, dtype=np.bool_)
     S = taus.shape[0]
+    order = np.empty(N, dtype=np.int64)
+    iP, iV = 1.0 / P, 1.0 / V
+    r_scale = 1.0 / (dt * reward_scale2)
+    inv_safety = 1.0 / safety if safety > 0.0 else 0.0
+    d2c, d3c, d4c, d5c = dt * dt, dt**3 / 3.0, dt**4 / 2.0, dt**5 / 5.0
     for e in range(E):
         # 1. commands: action -> box -> feasible set (dynamics), body -> global
         for i in range(N):
             vx, vy = vel[e, i, 0], vel[e, i, 1]
             s = math.sqrt(vx * vx + vy * vy)
-            c, sn = vx / s, vy / s
+            inv = 1.0 / s
+            c, sn = vx * inv, vy * inv
             rl, rt = action_to_body_xy(actions[e, i, 0], actions[e, i, 1], lim)
             pl, pt = project_body_xy(rl, rt, s, dt, lim)
             cl = math.sqrt((pl - rl) ** 2 + (pt - rt) ** 2)
@@ -121,16 +127,16 @@ def _step_kernel(
             Cx, Cy = 0.5 * ux[i], 0.5 * uy[i]
             sc = (
                 (Ax * Ax + Ay * Ay) * dt
-                + (Ax * Bx + Ay * By) * dt**2
-                + (Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)) * dt**3 / 3.0
-                + (Bx * Cx + By * Cy) * dt**4 / 2.0
-                + (Cx * Cx + Cy * Cy) * dt**5 / 5.0
+                + (Ax * Bx + Ay * By) * d2c
+                + (Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)) * d3c
+                + (Bx * Cx + By * Cy) * d4c
+                + (Cx * Cx + Cy * Cy) * d5c
             )
             cost[e, i] += sc
-            rewards[e, i] = -sc / (dt * reward_scale2)
-            tr += sc / (dt * reward_scale2)
+            rewards[e, i] = -sc * r_scale
+            tr += sc * r_scale
             hit[i] = False
-        target_reward[e] = tr / N
+        target_reward[e] = tr * (1.0 / N)
         # 4. pairwise separation at the substeps (quartic in t), penalties, collisions
         n_hit = 0
         for i in range(N):
@@ -143,21 +149,25 @@ def _step_kernel(
                 c2 = Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)
                 c3 = 2.0 * (Bx * Cx + By * Cy)
                 c4 = Cx * Cx + Cy * Cy
-                lo = c0
-                d2 = c0
-                for k in range(S):
-                    t = taus[k]
-                    d2 = max(c0 + t * (c1 + t * (c2 + t * (c3 + t * c4))), 0.0)
-                    if d2 < lo:
-                        lo = d2
-                dmin = math.sqrt(lo)
+                d2 = max(c0 + dt * (c1 + dt * (c2 + dt * (c3 + dt * c4))), 0.0)  # at the end
                 dend = math.sqrt(d2)
                 dist[e, i, j] = dend
                 dist[e, j, i] = dend
+                # |d(t)| >= |A| - |B| t - |C| t^2: if even that stays above every threshold
+                # that uses the in-step minimum, the substeps cannot change anything.
+                thr = max(min_sep[e], safety, collision_distance)
+                reach2 = 2.0 * ((Bx * Bx + By * By) * d2c + c4 * d2c * d2c)
+                if c0 > 2.0 * (thr * thr + reach2):
+                    continue
+                lo = min(c0, d2)
+                for k in range(S - 1):
+                    t = taus[k]
+                    lo = min(lo, max(c0 + t * (c1 + t * (c2 + t * (c3 + t * c4))), 0.0))
+                dmin = math.sqrt(lo)
                 if dmin < min_sep[e]:
                     min_sep[e] = dmin
                 if safety > 0.0:
-                    p = max(1.0 - dmin / safety, 0.0)
+                    p = max(1.0 - dmin * inv_safety, 0.0)
                     rewards[e, i] -= sep_penalty * p * p
                     rewards[e, j] -= sep_penalty * p * p
                 if dmin < collision_distance:
@@ -177,43 +187,52 @@ def _step_kernel(
         tpos[e, 0] += dt * wx
         tpos[e, 1] += dt * wy
         tvel[e, 0], tvel[e, 1] = wx, wy
+        # 6. observations of the new state, while this env is still in cache
+        _observe_env(e, pos, vel, tpos, tvel, dist, K, iP, iV, sensing_range, order, obs)
+
+
+@njit(cache=True, error_model="numpy")
+def _observe_env(e, pos, vel, tpos, tvel, dist, K, iP, iV, sensing_range, order, out):  # pragma: no cover
+    """Write env ``e``'s observations (layout in the module docstring) into ``out[e]``."""
+    N = pos.shape[1]
+    for i in range(N):
+        vx, vy = vel[e, i, 0], vel[e, i, 1]
+        s = math.sqrt(vx * vx + vy * vy)
+        inv = 1.0 / s
+        c, sn = vx * inv, vy * inv
+        bx, by = rotate_to_body_xy(tpos[e, 0] - pos[e, i, 0], tpos[e, 1] - pos[e, i, 1], c, sn)
+        out[e, i, 0], out[e, i, 1] = bx * iP, by * iP
+        bx, by = rotate_to_body_xy(tvel[e, 0] - vx, tvel[e, 1] - vy, c, sn)
+        out[e, i, 2], out[e, i, 3] = bx * iV, by * iV
+        out[e, i, 4] = s * iV
+        out[e, i, 5], out[e, i, 6] = c, sn
+        if K > 0:
+            # stable insertion sort of the others by distance (self is +inf: last)
+            for j in range(N):
+                m = j
+                while m > 0 and dist[e, i, order[m - 1]] > dist[e, i, j]:
+                    order[m] = order[m - 1]
+                    m -= 1
+                order[m] = j
+            for k in range(K):
+                j = order[k]
+                o = 7 + 5 * k
+                if dist[e, i, j] > sensing_range:  # padding: all zeros, mask 0
+                    for m in range(5):
+                        out[e, i, o + m] = 0.0
+                    continue
+                bx, by = rotate_to_body_xy(pos[e, j, 0] - pos[e, i, 0], pos[e, j, 1] - pos[e, i, 1], c, sn)
+                out[e, i, o], out[e, i, o + 1] = bx * iP, by * iP
+                bx, by = rotate_to_body_xy(vel[e, j, 0] - vx, vel[e, j, 1] - vy, c, sn)
+                out[e, i, o + 2], out[e, i, o + 3] = bx * iV, by * iV
+                out[e, i, o + 4] = 1.0
 
 
 @njit(cache=True, error_model="numpy")
 def _observe_kernel(pos, vel, tpos, tvel, dist, K, P, V, sensing_range, out):  # pragma: no cover - compiled
-    E, N = pos.shape[0], pos.shape[1]
-    order = np.empty(N, dtype=np.int64)
-    for e in range(E):
-        for i in range(N):
-            vx, vy = vel[e, i, 0], vel[e, i, 1]
-            s = math.sqrt(vx * vx + vy * vy)
-            c, sn = vx / s, vy / s
-            bx, by = rotate_to_body_xy(tpos[e, 0] - pos[e, i, 0], tpos[e, 1] - pos[e, i, 1], c, sn)
-            out[e, i, 0], out[e, i, 1] = bx / P, by / P
-            bx, by = rotate_to_body_xy(tvel[e, 0] - vx, tvel[e, 1] - vy, c, sn)
-            out[e, i, 2], out[e, i, 3] = bx / V, by / V
-            out[e, i, 4] = s / V
-            out[e, i, 5], out[e, i, 6] = c, sn
-            if K > 0:
-                # stable insertion sort of the others by distance (self is +inf: last)
-                for j in range(N):
-                    m = j
-                    while m > 0 and dist[e, i, order[m - 1]] > dist[e, i, j]:
-                        order[m] = order[m - 1]
-                        m -= 1
-                    order[m] = j
-                for k in range(K):
-                    j = order[k]
-                    o = 7 + 5 * k
-                    if dist[e, i, j] > sensing_range:  # padding: all zeros, mask 0
-                        for m in range(5):
-                            out[e, i, o + m] = 0.0
-                        continue
-                    bx, by = rotate_to_body_xy(pos[e, j, 0] - pos[e, i, 0], pos[e, j, 1] - pos[e, i, 1], c, sn)
-                    out[e, i, o], out[e, i, o + 1] = bx / P, by / P
-                    bx, by = rotate_to_body_xy(vel[e, j, 0] - vx, vel[e, j, 1] - vy, c, sn)
-                    out[e, i, o + 2], out[e, i, o + 3] = bx / V, by / V
-                    out[e, i, o + 4] = 1.0
+    order = np.empty(pos.shape[1], dtype=np.int64)
+    for e in range(pos.shape[0]):
+        _observe_env(e, pos, vel, tpos, tvel, dist, K, 1.0 / P, 1.0 / V, sensing_range, order, out)
 
 
 @dataclass
@@ -255,7 +274,6 @@ class UAVPursuitCore:
         self._iu = np.triu_indices(N, 1)
         self._taus = cfg.dt * np.arange(1, cfg.separation_substeps + 2) / (cfg.separation_substeps + 1)
         self._dist = np.full((E, N, N), np.inf)  # end-of-step pairwise distances
-        self._obs = np.zeros((E, N, self.obs_dim), dtype=np.float32)
         self._lim = dyn.limits(cfg)
         self._w_zero = np.zeros((E, 2))
         self.reset()
@@ -413,27 +431,30 @@ class UAVPursuitCore:
         rewards = np.empty((self.E, self.N))
         target_reward = np.empty(self.E)
         collided = np.zeros(self.E, dtype=bool)
+        obs = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)
         _step_kernel(
             self.pos, self.vel, self.tpos, self.tvel, a, w_given, worst, cfg.dt, cfg.horizon_dt,
             cfg.w_max, self._lim, self._taus, cfg.reward_distance_scale**2, cfg.safety_distance,
             cfg.sep_penalty, cfg.collision_penalty, cfg.collision_distance, self.cost,
             self.min_sep, self.collisions, self.clip, self.clip_total, self.accel, self._dist,
-            rewards, target_reward, collided,
+            rewards, target_reward, collided, self.K, cfg.obs_pos_scale, cfg.obs_vel_scale,
+            cfg.sensing_range, obs,
         )
         self.steps += 1
         terminated = collided & cfg.terminate_on_collision
         truncated = (self.steps >= cfg.max_cycles) & ~terminated
-        return StepResult(self.observe(), rewards, terminated, truncated, target_reward)
+        return StepResult(obs, rewards, terminated, truncated, target_reward)
 
     # ---------------------------------------------------------------------------- views
     def observe(self) -> np.ndarray:
         """Observations of every UAV, (E, N, D) float32 (layout in the module docstring)."""
         cfg = self.cfg
+        out = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)  # fresh: callers keep it
         _observe_kernel(
             self.pos, self.vel, self.tpos, self.tvel, self._dist, self.K, cfg.obs_pos_scale,
-            cfg.obs_vel_scale, cfg.sensing_range, self._obs,
+            cfg.obs_vel_scale, cfg.sensing_range, out,
         )
-        return self._obs.copy()
+        return out
 
     def target_observe(self) -> np.ndarray:
         """The target agent's observations, (E, 2 + 4N) float32 (see :func:`target_obs_dim`)."""

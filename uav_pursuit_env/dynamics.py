@@ -46,7 +46,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 if TYPE_CHECKING:  # pragma: no cover
     from .config import UAVPursuitConfig
@@ -62,6 +63,35 @@ def limits(cfg: UAVPursuitConfig) -> np.ndarray:
         [cfg.v_min, cfg.v_max, cfg.r_min, cfg.ux_min, cfg.ux_max, cfg.uy_min, cfg.uy_max],
         dtype=np.float64,
     )
+
+
+# ------------------------------------------------------------------------------------------
+# elementwise min/max that compile to a compare-and-select on scalars (np.maximum's NaN
+# handling makes it 3x slower there) and to np.maximum/np.minimum on arrays. Inputs are
+# finite (validated at the API boundary), so the NaN semantics never matter.
+# ------------------------------------------------------------------------------------------
+def emax(a, b):
+    """Elementwise maximum (pure-Python fallback; numba uses the overload below)."""
+    return np.maximum(a, b)
+
+
+def emin(a, b):
+    """Elementwise minimum (pure-Python fallback; numba uses the overload below)."""
+    return np.minimum(a, b)
+
+
+@overload(emax)
+def _emax_overload(a, b):  # pragma: no cover - compiled
+    if isinstance(a, types.Array) or isinstance(b, types.Array):
+        return lambda a, b: np.maximum(a, b)
+    return lambda a, b: a if a > b else b
+
+
+@overload(emin)
+def _emin_overload(a, b):  # pragma: no cover - compiled
+    if isinstance(a, types.Array) or isinstance(b, types.Array):
+        return lambda a, b: np.minimum(a, b)
+    return lambda a, b: a if a < b else b
 
 
 # ------------------------------------------------------------------------------------------
@@ -85,20 +115,20 @@ def lateral_limits_xy(speed, interval, lim):
     values for which some longitudinal value keeps ``|v + h u| <= v_max`` (never binding
     at the paper's values)."""
     turn = speed * speed / lim[2]
-    slow = np.maximum(speed + interval * lim[3], 0.0)
-    reach = np.sqrt(np.maximum(lim[1] * lim[1] - slow * slow, 0.0)) / interval
-    bound = np.minimum(turn, reach)
-    return np.maximum(lim[5], -bound), np.minimum(lim[6], bound)
+    slow = emax(speed + interval * lim[3], 0.0)
+    reach = np.sqrt(emax(lim[1] * lim[1] - slow * slow, 0.0)) / interval
+    bound = emin(turn, reach)
+    return emax(lim[5], -bound), emin(lim[6], bound)
 
 
 @njit(cache=True, error_model="numpy")
 def longitudinal_limits_xy(speed, lat, interval, lim):
     """Longitudinal limits ``(lo, hi)`` given the lateral command: box ∩ speed annulus."""
     hl2 = (interval * lat) * (interval * lat)
-    lo_v = (np.sqrt(np.maximum(lim[0] * lim[0] - hl2, 0.0)) - speed) / interval
-    hi_v = (np.sqrt(np.maximum(lim[1] * lim[1] - hl2, 0.0)) - speed) / interval
-    lo = np.maximum(lim[3], lo_v)
-    hi = np.maximum(np.minimum(lim[4], hi_v), lo)
+    lo_v = (np.sqrt(emax(lim[0] * lim[0] - hl2, 0.0)) - speed) / interval
+    hi_v = (np.sqrt(emax(lim[1] * lim[1] - hl2, 0.0)) - speed) / interval
+    lo = emax(lim[3], lo_v)
+    hi = emax(emin(lim[4], hi_v), lo)
     return lo, hi
 
 
@@ -107,19 +137,19 @@ def project_body_xy(lon, lat, speed, interval, lim):
     """Clip a body-frame command onto the feasible set: lateral first, then longitudinal
     within the interval allowed at that lateral value. Feasible commands are unchanged."""
     lat_lo, lat_hi = lateral_limits_xy(speed, interval, lim)
-    lat = np.minimum(np.maximum(lat, lat_lo), lat_hi)
+    lat = emin(emax(lat, lat_lo), lat_hi)
     lo, hi = longitudinal_limits_xy(speed, lat, interval, lim)
-    return np.minimum(np.maximum(lon, lo), hi), lat
+    return emin(emax(lon, lo), hi), lat
 
 
 @njit(cache=True, error_model="numpy")
 def action_to_body_xy(a0, a1, lim):
     """Normalised action in ``[-1, 1]^2`` (clipped first) to body acceleration: 0 maps to
     zero, +1 to the upper box limit, -1 to the lower one, linearly in between."""
-    a0 = np.minimum(np.maximum(a0, -1.0), 1.0)
-    a1 = np.minimum(np.maximum(a1, -1.0), 1.0)
-    lon = np.maximum(a0, 0.0) * lim[4] - np.minimum(a0, 0.0) * lim[3]
-    lat = np.maximum(a1, 0.0) * lim[6] - np.minimum(a1, 0.0) * lim[5]
+    a0 = emin(emax(a0, -1.0), 1.0)
+    a1 = emin(emax(a1, -1.0), 1.0)
+    lon = emax(a0, 0.0) * lim[4] - emin(a0, 0.0) * lim[3]
+    lat = emax(a1, 0.0) * lim[6] - emin(a1, 0.0) * lim[5]
     return lon, lat
 
 
@@ -132,7 +162,7 @@ def integrate_xy(yx, yy, vx, vy, ux, uy, dt, lim):
     nyx, nyy = yx + dt * vx + h2 * ux, yy + dt * vy + h2 * uy
     nvx, nvy = vx + dt * ux, vy + dt * uy
     s = np.sqrt(nvx * nvx + nvy * nvy)
-    k = np.minimum(np.maximum(s, lim[0]), lim[1]) / s
+    k = emin(emax(s, lim[0]), lim[1]) / s
     return nyx, nyy, nvx * k, nvy * k
 
 

@@ -115,8 +115,8 @@ class UAVPursuitVecEnv(VecEnv):
                     }
                     self.episode_returns[s] = 0.0
                 self.episode_lengths[e] = 0
-        self._obs = obs.reshape(self.num_envs, -1)
-        return self._obs.copy(), rewards, dones, infos
+        self._obs = obs.reshape(self.num_envs, -1)  # a fresh array every step
+        return self._obs, rewards, dones, infos
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Reseed the core's generator now (all sub-envs share it); returns the seeds."""
