@@ -1,0 +1,11 @@
+"""The paper's collision-avoidance tracker as a scripted policy (NOTES §2–3).
+
+* :func:`worst_case_command` — ``u*``, exact (default) or [11]'s sampling solver;
+* :class:`CollisionAvoidanceTracker` — the decentralised policy over env observations;
+* :mod:`baselines.avoidance` — ``u_avd``, the blend and Problem 1 as array functions.
+"""
+
+from .solvers import brute_force_command, worst_case_command
+from .tracker import CollisionAvoidanceTracker
+
+__all__ = ["CollisionAvoidanceTracker", "brute_force_command", "worst_case_command"]

@@ -1,0 +1,185 @@
+"""The paper's collision-avoidance tracker as a scripted, decentralised policy.
+
+Each UAV decides from **its own observation only** (exactly what a learned policy reads):
+it decodes, in its body frame, its speed ``s = obs[4] V``, the target's offset
+``obs[0:2] P`` and the offsets of the ``K`` nearest other UAVs in its neighbour slots
+(``mask`` = slot valid, i.e. within ``sensing_range``); its own position is 0 and its
+velocity ``(s, 0)``. Then, per decision:
+
+1. ``u* = argmin J_worst`` over the feasible set for ``h = horizon_dt``
+   (:mod:`baselines.solvers`, ``solver="exact"`` or ``"sampling"``);
+2. if a neighbour slot holds a UAV within ``r_th``: ``u_avd`` (eqs. 19, 27, 28) and
+   Problem 1 (eqs. 22–26), :mod:`baselines.avoidance`; else ``u*``;
+3. the body-frame command is mapped to the env's normalised action with
+   :func:`uav_pursuit_env.dynamics.body_to_action`.
+
+Tolerance of "the env leaves the action unchanged"
+    Commands are feasible for ``horizon_dt``; the env projects with ``dt`` (equal by
+    default; if they differ the env may clip). Through :meth:`act_batch` (float64) the
+    env's clip (``core.clip``) is below ``1e-9`` m/s² when the tracker is fed float64
+    state (:meth:`act_state`); decoding float32 observations perturbs the speed and
+    offsets by ~1e-7 relative, so the clip is below ``1e-4`` m/s² (measured: ~6e-7).
+    :meth:`act` returns float32 actions (the env's ``Box`` dtype), which adds float32
+    rounding of the action (~6e-7 m/s² at the box limits).
+
+Randomness (``solver="sampling"``, ``line_search="sampling"``) comes from one
+``numpy.random.Generator`` seeded with ``seed`` (:meth:`seed` reseeds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from uav_pursuit_env import dynamics as dyn
+from uav_pursuit_env.config import UAVPursuitConfig
+from uav_pursuit_env.core import NEIGHBOR_DIM, OWN_DIM, obs_dim
+
+from .avoidance import CENTRES, LINE_SEARCHES, draw_taus, tracker_batch
+from .solvers import SOLVERS, exact_body, sampling_body
+
+
+class CollisionAvoidanceTracker:
+    """Collision-avoidance worst-case tracker (paper Algorithm 1) over env observations.
+
+    Parameters
+    ----------
+    config: the env's :class:`~uav_pursuit_env.config.UAVPursuitConfig` (limits,
+        ``horizon_dt``, ``w_max``, observation scales, ``k``).
+    alpha: ``J_th = (1 + alpha) J_worst(u*)``; ``0`` disables avoidance (paper: 0.02).
+    r_th: activation radius, m (paper: 1000).
+    solver: ``"exact"`` (default) or ``"sampling"`` ([11]) for ``u*``.
+    line_search: ``"exact"`` (default) or ``"sampling"`` (Algorithm 1, ``n_gamma`` samples).
+    seed: seed of the generator used by the sampling variants.
+    n_gamma: number of random ``gamma`` in Algorithm 1 (the paper does not give it).
+    centre: the centre of the control set in eq. 19: ``"centroid"`` (default, NOTES §3),
+        ``"origin"`` or ``"velocity"`` (see :mod:`baselines.avoidance`).
+    head_on_tol: head-on tie-break threshold on ``|r_lat| / |r|`` (both turn right).
+    """
+
+    def __init__(
+        self,
+        config: UAVPursuitConfig | None = None,
+        alpha: float = 0.02,
+        r_th: float = 1000.0,
+        solver: str = "exact",
+        line_search: str = "exact",
+        seed=None,
+        n_gamma: int = 100,
+        centre: str = "centroid",
+        head_on_tol: float = 1e-6,
+    ):
+        self.config = cfg = config if config is not None else UAVPursuitConfig()
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        if line_search not in LINE_SEARCHES:
+            raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
+        if centre not in CENTRES:
+            raise ValueError(f"centre must be one of {CENTRES}, got {centre!r}")
+        if not (alpha >= 0.0 and np.isfinite(alpha)):
+            raise ValueError(f"alpha must be finite and >= 0, got {alpha!r}")
+        if not r_th >= 0.0:
+            raise ValueError(f"r_th must be >= 0, got {r_th!r}")
+        if int(n_gamma) < 0:
+            raise ValueError(f"n_gamma must be >= 0, got {n_gamma!r}")
+        self.alpha, self.r_th = float(alpha), float(r_th)
+        self.solver, self.line_search = solver, line_search
+        self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, float(head_on_tol)
+        self.obs_dim = obs_dim(cfg)
+        self.k = cfg.k
+        self._lim = dyn.limits(cfg)
+        self.rng = np.random.default_rng(seed)
+        self.last: dict[str, np.ndarray] = {}
+
+    def seed(self, seed=None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    # ---------------------------------------------------------------------------- core
+    def command_body(self, speed, d, nb, mask) -> np.ndarray:
+        """Body-frame commands for flat inputs: ``speed (n,)``, target offsets ``d (n, 2)``,
+        neighbour offsets ``nb (n, K, 2)`` and ``mask (n, K)``. Diagnostics of the last call
+        (``u_star``, ``u_avd``, ``gamma``, ``gamma_max``, ``active``) are in :attr:`last`."""
+        cfg = self.config
+        s = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
+        n = s.shape[0]
+        d = np.ascontiguousarray(d, dtype=np.float64).reshape(n, 2)
+        nb = np.ascontiguousarray(nb, dtype=np.float64).reshape(n, -1, 2)
+        mask = np.ascontiguousarray(mask, dtype=np.bool_).reshape(n, -1)
+        if self.solver == "exact":
+            u_star = exact_body(s, d, cfg)
+        else:
+            u_star = sampling_body(s, d, cfg, self.rng)
+        if self.line_search == "sampling":
+            taus = draw_taus(self.rng, n, self.n_gamma)
+        else:
+            taus = np.zeros((n, 0))
+        out = np.empty((n, 2))
+        u_avd = np.zeros((n, 2))
+        gamma = np.zeros(n)
+        gamma_max = np.zeros(n)
+        active = np.zeros(n, dtype=np.bool_)
+        tracker_batch(
+            s, d, nb, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
+            float(cfg.w_max), self._lim, taus, CENTRES.index(self.centre), self.head_on_tol,
+            out, u_avd, gamma, gamma_max, active,
+        )
+        self.last = {"u_star": u_star, "u_avd": u_avd, "gamma": gamma,
+                     "gamma_max": gamma_max, "active": active}
+        return out
+
+    def decode(self, obs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(speed, d, nb, mask)`` from observations ``(..., D)`` (flattened to ``n`` rows)."""
+        cfg = self.config
+        o = np.asarray(obs, dtype=np.float64)
+        if o.shape[-1] != self.obs_dim:
+            raise ValueError(f"observations must have a last dimension of {self.obs_dim}, got {o.shape}")
+        o = o.reshape(-1, self.obs_dim)
+        P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
+        slots = o[:, OWN_DIM:].reshape(o.shape[0], self.k, NEIGHBOR_DIM)
+        return o[:, 4] * V, o[:, 0:2] * P, slots[:, :, 0:2] * P, slots[:, :, 4] > 0.5
+
+    # ---------------------------------------------------------------------------- policy API
+    def act_batch(self, obs) -> np.ndarray:
+        """Normalised env actions ``(..., 2)`` (float64) for observations ``(..., D)``; each
+        row uses only its own observation."""
+        o = np.asarray(obs)
+        u = self.command_body(*self.decode(o))
+        return dyn.body_to_action(u, self.config).reshape(*o.shape[:-1], 2)
+
+    __call__ = act_batch
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """PettingZoo-style: ``{agent: obs}`` -> ``{agent: action}`` (float32) for the UAV
+        agents (agents whose observation is not a UAV's, e.g. ``target``, are skipped)."""
+        agents = [a for a, o in observations.items() if np.shape(o) == (self.obs_dim,) and a != "target"]
+        if not agents:
+            return {}
+        acts = self.act_batch(np.stack([np.asarray(observations[a]) for a in agents]))
+        return {a: acts[i].astype(np.float32) for i, a in enumerate(agents)}
+
+    def act_state(self, pos, vel, tpos) -> np.ndarray:
+        """The same policy fed the TRUE state instead of observations: ``pos``, ``vel``
+        ``(E, N, 2)``, ``tpos`` ``(E, 2)``. Each UAV sees its ``K`` nearest others within
+        ``sensing_range`` (as the observation would). Returns actions ``(E, N, 2)``."""
+        cfg = self.config
+        pos, vel, tpos = (np.asarray(x, dtype=np.float64) for x in (pos, vel, tpos))
+        E, N = pos.shape[:2]
+        s = dyn.speed_of(vel)
+        d = dyn.to_body(tpos[:, None, :] - pos, vel)
+        K = self.k
+        nb = np.zeros((E, N, K, 2))
+        mask = np.zeros((E, N, K), dtype=bool)
+        if K > 0:
+            rel = pos[:, None, :, :] - pos[:, :, None, :]  # [e, i, j] = y_j - y_i
+            dist = np.sqrt((rel * rel).sum(-1))
+            dist[:, np.arange(N), np.arange(N)] = np.inf
+            order = np.argsort(dist, axis=-1, kind="stable")[..., :K]
+            sel = np.take_along_axis(rel, order[..., None], axis=2)
+            sd = np.take_along_axis(dist, order, axis=2)
+            nb = dyn.to_body(sel, np.broadcast_to(vel[:, :, None, :], sel.shape))
+            mask = sd <= cfg.sensing_range
+            nb = np.where(mask[..., None], nb, 0.0)
+        u = self.command_body(s.reshape(-1), d.reshape(-1, 2), nb.reshape(E * N, K, 2),
+                              mask.reshape(E * N, K))
+        return dyn.body_to_action(u, cfg).reshape(E, N, 2)
