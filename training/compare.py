@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 SUITES = Path(__file__).parent / "suites"
 DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
 DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
@@ -71,12 +73,8 @@ def _float_list(text: str) -> list[float]:
 def add_compare_args(p: argparse.ArgumentParser) -> None:
     from uav_pursuit_env.cli import add_env_args
 
-    p.add_argument(
-        "--suite", default="random_2uav", help="suite name in training/suites or a JSON path"
-    )
-    p.add_argument(
-        "--alphas", default="0,0.01,0.02,0.05", help="tracker alphas, comma-separated ('' for none)"
-    )
+    p.add_argument("--suite", default="random_2uav", help="suite name in training/suites or a JSON path")
+    p.add_argument("--alphas", default="0,0.01,0.02,0.05", help="tracker alphas, comma-separated ('' for none)")
     p.add_argument("--r-th", type=float, default=1000.0, help="tracker's activation radius (m)")
     p.add_argument(
         "--models",
@@ -127,9 +125,7 @@ def compare_suite(
     from .policy import LearnedPolicy
 
     seeds = list(suite["seeds"])[: episodes or None]
-    entries: list[Entry] = [
-        Entry(f"tracker a={a:g}", "tracker", a, _tracker(cfg, a, r_th)) for a in alphas
-    ]
+    entries: list[Entry] = [Entry(f"tracker a={a:g}", "tracker", a, _tracker(cfg, a, r_th)) for a in alphas]
     skipped = []
     for m in models:
         lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
@@ -152,6 +148,7 @@ def compare_suite(
         models=[e.source for e in entries if e.kind == "learned"],
         skipped=skipped,
     )
+    start_hit = _starts_in_collision(cfg, seeds)
     rows: list[dict[str, Any]] = []
     for e in entries:
         t0 = time.perf_counter()
@@ -165,6 +162,7 @@ def compare_suite(
             desc=e.name,
         )
         s = res.summary()
+        s["collision_episodes_excl_start"] = int(np.sum((res.collisions > 0) & ~start_hit))
         rows.append(
             {
                 "policy": e.name,
@@ -183,7 +181,16 @@ def compare_suite(
     ref = next((r for r in rows if r["kind"] == "tracker" and r["alpha"] == REF_ALPHA), None)
     for r in rows:
         r["cost_vs_ref"] = (r["tracking_cost_mean"] / ref["tracking_cost_mean"]) if ref else None
-    write_tables(rows, out, suite["name"], len(seeds), ref is not None)
+    note = (
+        (
+            f"{int(start_hit.sum())} of {len(seeds)} episodes start with two UAVs closer than "
+            f"collision_distance = {cfg.collision_distance:g} m (a collision no policy can avoid); "
+            "the last column leaves them out."
+        )
+        if start_hit.any()
+        else ""
+    )
+    write_tables(rows, out, suite["name"], len(seeds), ref is not None, note)
     plot_scatter(rows, out / "cost_vs_separation.png", f"{suite['name']} ({len(seeds)} episodes)")
     return rows
 
@@ -198,6 +205,7 @@ COLUMNS = [
     ("min_separation_worst", "min sep worst (m)", "{:.1f}"),
     ("collisions", "collisions (pair-steps)", "{}"),
     ("episodes_with_collision", "episodes w/ collision", "{}"),
+    ("collision_episodes_excl_start", "… not starting in collision", "{}"),
     ("decision_time_us", "µs / decision", "{:.2f}"),
 ]
 
@@ -217,7 +225,17 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join([head, sep, *body])
 
 
-def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool) -> None:
+def _starts_in_collision(cfg, seeds) -> np.ndarray:
+    """Episodes whose initial state already has a pair within ``collision_distance``."""
+    from uav_pursuit_env.rollout import suite_initial_states
+
+    p = suite_initial_states(cfg, seeds)["uav_pos"]  # (E, N, 2)
+    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+    d[:, np.arange(p.shape[1]), np.arange(p.shape[1])] = np.inf
+    return d.min(axis=(1, 2)) < cfg.collision_distance
+
+
+def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool, note: str = "") -> None:
     keys = [
         "policy",
         "kind",
@@ -252,6 +270,8 @@ def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool) -> Non
         markdown_table(rows),
         "",
     ]
+    if note:
+        md += [note, ""]
     if not has_ref:
         md.append(f"(no tracker at alpha={REF_ALPHA:g} in this run, so no relative cost)")
     (out / "results.md").write_text("\n".join(md) + "\n")
@@ -270,9 +290,7 @@ def plot_scatter(rows, path: Path, title: str) -> None:
         ys = [r["tracking_cost_mean"] for r in tr]
         ax.plot(xs, ys, "-o", color="tab:blue", label="scripted tracker (alpha sweep)")
         for r, x, y in zip(tr, xs, ys):
-            ax.annotate(
-                f"a={r['alpha']:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8
-            )
+            ax.annotate(f"a={r['alpha']:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     markers = "s^Dv<>P*X"
     for k, r in enumerate(r for r in rows if r["kind"] == "learned"):
         ax.plot(
@@ -332,11 +350,10 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             episodes=args.episodes,
         )
         n = min(len(suite["seeds"]), args.episodes or len(suite["seeds"]))
-        print(f"\n## {suite['name']} ({n} episodes, {time.perf_counter() - t0:.1f} s)\n")
-        print(markdown_table(rows))
+        print(f"\n({suite['name']}: {n} episodes in {time.perf_counter() - t0:.1f} s)\n")
+        print((out / "results.md").read_text())
         print(
-            f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png"
-            + ("" if args.no_gif else ", anim_*.gif")
+            f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
     return all_rows

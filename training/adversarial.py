@@ -1,0 +1,215 @@
+"""Adversarial alternating training: pursuers against a learned evader (``evader="agent"``).
+
+Each round trains the shared pursuer policy for ``--pursuer-steps`` agent-steps against
+the current (frozen) evader, then the evader for ``--evader-steps`` against the current
+(frozen) pursuers. Both are PPO; observations are already O(1) so only rewards are
+normalised (``VecNormalize(norm_obs=False)``), which keeps a frozen opponent a plain
+``model.predict`` (stochastic, so neither side can overfit one deterministic opponent).
+Round 0's pursuers face a randomly initialised evader.
+
+    python -m training.adversarial --rounds 4 --pursuer-steps 1e6 --evader-steps 3e5 \\
+        --out runs/adversarial_2uav
+
+Writes ``pursuer.zip``, ``evader.zip``, ``config.yaml`` and ``rounds.json`` (per round:
+the pursuers' tracking cost and min separation against the env's closed-form worst-case
+evader on the first 50 seeds of a held-out suite).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+
+class EvaderVecEnv(VecEnv):
+    """The target as the learning agent (one sub-env per scenario copy); the UAVs follow
+    a frozen ``uav_policy(obs (E, N, D)) -> (E, N, 2)``. Reward: the core's target reward
+    (the mean tracking term with a plus sign)."""
+
+    def __init__(self, config, num_envs: int, uav_policy, seed: int | None = None):
+        from uav_pursuit_env.config import resolve_config
+        from uav_pursuit_env.core import UAVPursuitCore, target_obs_dim
+
+        self.config = cfg = resolve_config(config)
+        if not cfg.agent_target:
+            raise ValueError("EvaderVecEnv needs evader='agent'")
+        self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+        self.uav_policy = uav_policy
+        self.render_mode = None
+        d = target_obs_dim(cfg)
+        super().__init__(
+            num_envs,
+            spaces.Box(-np.inf, np.inf, (d,), np.float32),
+            spaces.Box(-1.0, 1.0, (2,), np.float32),
+        )
+        self._uav_obs = self.core.observe()
+        self._ta = None
+        self.ret = np.zeros(num_envs)
+        self.len = np.zeros(num_envs, dtype=np.int64)
+
+    def reset(self):
+        self._uav_obs = self.core.reset()
+        self.ret[:] = 0
+        self.len[:] = 0
+        return self.core.target_observe()
+
+    def step_async(self, actions):
+        self._ta = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+
+    def step_wait(self):
+        ua = self.uav_policy(self._uav_obs)
+        res = self.core.step(ua, self._ta)
+        rew = res.target_reward.astype(np.float32)
+        self.ret += rew
+        self.len += 1
+        done = res.terminated | res.truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        obs = self.core.target_observe()
+        if done.any():
+            for e in np.flatnonzero(done):
+                infos[e] = {
+                    "terminal_observation": obs[e].copy(),
+                    "TimeLimit.truncated": bool(res.truncated[e] and not res.terminated[e]),
+                    "episode": {"r": float(self.ret[e]), "l": int(self.len[e])},
+                }
+                self.ret[e] = 0
+                self.len[e] = 0
+            self.core.reset(mask=done)
+            obs = self.core.target_observe()
+        self._uav_obs = self.core.observe()
+        return obs, rew, done, infos
+
+    def seed(self, seed=None):
+        self.core.seed(seed)
+        return [seed] * self.num_envs
+
+    def close(self):
+        pass
+
+    def get_images(self):
+        return [None] * self.num_envs
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self, attr_name)] * len(list(self._get_indices(indices)))
+
+    def set_attr(self, attr_name, value, indices=None):
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        return [getattr(self, method_name)(*args, **kwargs)] * len(list(self._get_indices(indices)))
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(list(self._get_indices(indices)))
+
+
+def _frozen(model):
+    def act(obs):
+        o = np.asarray(obs, dtype=np.float32)
+        a, _ = model.predict(o.reshape(-1, o.shape[-1]), deterministic=False)
+        return np.asarray(a, dtype=np.float64).reshape(o.shape[:-1] + (2,))
+
+    return act
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m training.adversarial", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--n-uavs", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=4)
+    p.add_argument("--pursuer-steps", type=float, default=1e6)
+    p.add_argument("--evader-steps", type=float, default=3e5)
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-suite", default="random_2uav")
+    p.add_argument("--out", type=Path, default=Path("runs/adversarial"))
+    args = p.parse_args(argv)
+
+    import torch
+    import yaml
+
+    torch.set_num_threads(1)
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from uav_pursuit_env import UAVPursuitConfig
+    from uav_pursuit_env.rollout import rollout
+    from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+    from .compare import load_suite
+
+    cfg = UAVPursuitConfig(n_uavs=args.n_uavs, evader="agent")
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "env": cfg.to_dict(),
+                "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+            },
+            sort_keys=False,
+        )
+    )
+    ppo_kw = dict(
+        n_steps=128,
+        batch_size=1024,
+        n_epochs=5,
+        gamma=0.98,
+        learning_rate=3e-4,
+        policy_kwargs={"net_arch": [64, 64]},
+        device="cpu",
+        verbose=0,
+    )
+    holder: dict[str, Any] = {}
+    p_env = VecNormalize(
+        UAVPursuitVecEnv(
+            cfg, num_envs=args.num_envs, seed=args.seed, target_policy=lambda o: holder["evader"](o)
+        ),
+        norm_obs=False,
+        norm_reward=True,
+        gamma=0.98,
+    )
+    e_env = VecNormalize(
+        EvaderVecEnv(cfg, args.num_envs, lambda o: holder["pursuer"](o), seed=args.seed + 1),
+        norm_obs=False,
+        norm_reward=True,
+        gamma=0.98,
+    )
+    pursuer = PPO("MlpPolicy", p_env, seed=args.seed, **ppo_kw)
+    evader = PPO("MlpPolicy", e_env, seed=args.seed + 1, **ppo_kw)
+    holder["pursuer"], holder["evader"] = _frozen(pursuer), _frozen(evader)
+    suite = load_suite(args.eval_suite)
+    seeds = suite["seeds"][:50]
+    eval_cfg = cfg.replace(evader="worst_case")
+    log = []
+    for r in range(args.rounds):
+        t0 = time.perf_counter()
+        pursuer.learn(int(args.pursuer_steps), reset_num_timesteps=False)
+        evader.learn(int(args.evader_steps), reset_num_timesteps=False)
+        pol = _frozen(pursuer)
+        wc = rollout(eval_cfg, pol, seeds).summary()
+        row = {
+            "round": r,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "pursuer_steps": int(pursuer.num_timesteps),
+            "evader_steps": int(evader.num_timesteps),
+            "vs_worst_case_cost": wc["tracking_cost_mean"],
+            "vs_worst_case_min_sep": wc["min_separation_mean"],
+        }
+        log.append(row)
+        print(json.dumps(row), flush=True)
+        pursuer.save(out / "pursuer.zip")
+        evader.save(out / "evader.zip")
+        (out / "rounds.json").write_text(json.dumps(log, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,78 @@
+"""Copy a finished run's final model into ``training/pretrained/<name>/``.
+
+    python -m training.export runs/ppo_2uav NAME [--note TEXT]
+
+Copies ``model.zip``, ``vecnormalize.pkl`` (if any), ``config.yaml``/``config.json`` and
+``train_info.json``, and writes ``TRAINING.md`` with the exact command, seed, wall time
+and throughput, so the shipped model can be reproduced with this repo's ``train``.
+Checkpoints and TensorBoard logs stay in the run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from .policy import PRETRAINED
+
+
+def export(run_dir: Path, name: str, note: str = "") -> Path:
+    import yaml
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "model.zip").exists():
+        raise SystemExit(f"error: {run_dir} has no final model.zip (unfinished run?)")
+    dest = PRETRAINED / name
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in ("model.zip", "vecnormalize.pkl", "config.yaml", "config.json", "train_info.json"):
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, dest / f)
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    info = json.loads((run_dir / "train_info.json").read_text())
+    hp = cfg["hyperparams"]
+    env_changes = {k: v for k, v in cfg["env"].items() if _default(k) != v}
+    lines = [
+        f"# {name}",
+        "",
+        f"Trained by this repo's `train` command ({hp['algo'].upper()}, seed {cfg['seed']}).",
+        "",
+        "```",
+        cfg["command"],
+        "```",
+        "",
+        f"- agent-steps: {info['total_steps']:,}",
+        f"- wall time: {info['wall_time_s']:.0f} s ({info['wall_time_s'] / 60:.1f} min) on this "
+        f"machine (2 shared cores, torch threads = {info.get('torch_threads', 1)})",
+        f"- segments: {json.dumps(info['segments'])}",
+        f"- env fields differing from the defaults: `{json.dumps(env_changes)}`",
+        f"- versions: `{json.dumps(cfg.get('versions', {}))}`",
+        "",
+        "The resolved env config and hyperparameters are in `config.yaml`.",
+    ]
+    if note:
+        lines += ["", note]
+    (dest / "TRAINING.md").write_text("\n".join(lines) + "\n")
+    return dest
+
+
+def _default(key: str):
+    from uav_pursuit_env import UAVPursuitConfig
+
+    return UAVPursuitConfig().to_dict().get(key)
+
+
+def main(argv: list[str] | None = None) -> int:
+    doc = __doc__.split("\n\n")[0]
+    p = argparse.ArgumentParser(prog="python -m training.export", description=doc)
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("name")
+    p.add_argument("--note", default="")
+    a = p.parse_args(argv)
+    print(f"exported to {export(a.run_dir, a.name, a.note)}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
