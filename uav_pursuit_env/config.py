@@ -111,7 +111,7 @@ class UAVPursuitConfig:
     # --- rendering ------------------------------------------------------------------------
     render_size: int = 400
     """Side of the square ``rgb_array`` frame, pixels."""
-    render_view: float = 2500.0
+    render_view: float = 1500.0
     """Half width (m) of the rendered view, centred on the target."""
 
     # ------------------------------------------------------------------------------------

@@ -99,7 +99,7 @@ The fields (defaults are the paper's values where it has one):
 * reward: ``reward_distance_scale=1000``, ``safety_distance=200``, ``sep_penalty=1``,
   ``collision_penalty=10``, ``collision_distance=20``, ``terminate_on_collision=False``
 * ``obs_pos_scale=1000``, ``obs_vel_scale=40``, ``separation_substeps=4``
-* ``render_size=400`` (px), ``render_view=2500`` (m, half width)
+* ``render_size=400`` (px), ``render_view=1500`` (m, half width)
 
 ``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
 (N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds

@@ -1,0 +1,100 @@
+"""``uav-pursuit evaluate | head-on | sweep``: the scripted tracker's experiments."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from uav_pursuit_env.cli import add_env_args, env_config_from_args, prepare_out
+
+
+def _alphas(text: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"alphas must be comma-separated numbers, got {text!r}") from None
+    if not vals or any(a < 0 for a in vals):
+        raise argparse.ArgumentTypeError("alphas must be >= 0")
+    return vals
+
+
+def _evaluate(args) -> int:
+    from .experiments import evaluate, format_table
+
+    cfg = env_config_from_args(args)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
+                      line_search=args.line_search, seeds=[seeds[0], seeds[-1]])
+    rows = evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search)
+    print(format_table(rows))
+    print(f"wrote {out}/summary.md, summary.csv, summary.json, episodes.csv, cost_vs_separation.png")
+    return 0
+
+
+def _head_on(args) -> int:
+    from .experiments import head_on
+
+    cfg = env_config_from_args(args, scenario="head_on", n_uavs=2)
+    out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th)
+    rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every)
+    for r in rows:
+        print(f"alpha = {r['alpha']:<6} closest distance {r['closest_distance_m']:7.1f} m "
+              f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {r['tracking_cost'] / 1e6:.2f} km²·s")
+    print("paper: closest distance about 200 m at alpha = 0.02")
+    print(f"wrote {out}/head_on.png, head_on.json, head_on.csv, trajectory_*.csv" + ("" if args.no_gif else ", *.gif"))
+    return 0
+
+
+def _sweep(args) -> int:
+    from .experiments import PAPER_ALPHAS, sweep, sweep_config
+
+    alphas = args.alpha or list(PAPER_ALPHAS)
+    base = env_config_from_args(args, scenario="random", evader="random_heading").to_dict()
+    base.pop("n_uavs")
+    cfgs = {n: sweep_config(n, **base) for n in args.n_uavs}
+    out = prepare_out(args.out, env={n: c.to_dict() for n, c in cfgs.items()}, alphas=alphas, runs=args.runs,
+                      r_th=args.r_th, seed0=args.seed, line_search=args.line_search)
+    summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
+                    line_search=args.line_search)
+    print(f"{'N':>3} {'alpha':>6} {'min sep mean':>13} {'std':>7} {'worst':>7} {'cost [km²s]':>12} {'coll':>5}")
+    for r in summary["rows"]:
+        print(f"{r['n_uavs']:>3} {r['alpha']:>6.3f} {r['min_sep_mean']:>13.1f} {r['min_sep_std']:>7.1f} "
+              f"{r['min_sep_worst']:>7.1f} {r['cost_mean'] / 1e6:>12.3f} {r['collisions']:>5}")
+    print(json.dumps(summary["claims"], indent=2))
+    print(f"wrote {out}/sweep.csv, sweep_runs.csv, sweep.json, sweep_*uav.png")
+    return 0
+
+
+def add_subcommands(sub) -> None:
+    def common(p, alpha_default):
+        add_env_args(p)
+        p.add_argument("--alpha", type=_alphas, default=alpha_default, help="comma-separated alphas")
+        p.add_argument("--r-th", type=float, default=1000.0, help="activation radius r_th [m]")
+
+    p = sub.add_parser("evaluate", help="the scripted tracker over a seeded scenario suite")
+    common(p, [0.0, 0.02])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="first seed of the suite")
+    p.add_argument("--solver", choices=["exact", "sampling"], default="exact")
+    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    p.add_argument("--out", type=Path, default=Path("results/evaluate"))
+    p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("head-on", help="paper Fig. 2: the head-on encounter")
+    common(p, [0.0, 0.02])
+    p.set_defaults(_env_defaults={"evader": "stationary_then_dash"})
+    p.add_argument("--every", type=int, default=1, help="keep every n-th frame of the GIF")
+    p.add_argument("--no-gif", action="store_true")
+    p.add_argument("--out", type=Path, default=Path("results/head_on"))
+    p.set_defaults(func=_head_on)
+
+    p = sub.add_parser("sweep", help="paper Figs. 5 and 4: Monte Carlo over alpha for 2 and 5 UAVs")
+    common(p, None)
+    p.add_argument("--n-uavs", type=int, nargs="+", default=[2, 5])
+    p.add_argument("--runs", type=int, default=200, help="Monte Carlo runs per alpha and team size")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    p.add_argument("--out", type=Path, default=Path("results/sweep"))
+    p.set_defaults(func=_sweep)

@@ -1,0 +1,249 @@
+"""The paper's experiments with the scripted tracker (NOTES §4).
+
+* :func:`evaluate`: the tracker over a seeded scenario suite (a table of metrics);
+* :func:`head_on`: Fig. 2, two UAVs 1 km apart head-on, target still then dashing +x;
+* :func:`sweep`: Figs. 5 and 4, Monte Carlo over ``alpha`` for 2 and 5 UAVs ([11]'s
+  setup: scenario ``random``, evader ``random_heading``), in parallel over local cores.
+
+Each writes CSV/JSON (and PNG/GIF) into its output folder next to ``config.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from uav_pursuit_env import UAVPursuitConfig
+from uav_pursuit_env.rollout import RolloutResult, episode_frames, rollout
+
+from .tracker import CollisionAvoidanceTracker
+
+PAPER_ALPHAS = tuple(np.round(np.arange(0.0, 0.0951, 0.005), 3))
+
+
+def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
+    return CollisionAvoidanceTracker(cfg, alpha=alpha, **kw).act_batch
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+def episode_rows(res: RolloutResult, **extra) -> list[dict]:
+    return [
+        {
+            **extra,
+            "seed": s,
+            "tracking_cost": float(res.tracking_cost[k]),
+            "rms_distance": float(res.rms_distance[k]),
+            "min_separation": float(res.min_separation[k]),
+            "collisions": int(res.collisions[k]),
+        }
+        for k, s in enumerate(res.seeds)
+    ]
+
+
+def format_table(rows: list[dict], name_key: str = "policy") -> str:
+    """A Markdown table of summaries (costs in km²·s)."""
+    head = (f"| {name_key} | tracking cost [km²·s] | RMS distance [m] | min separation mean ± std [m] "
+            "| worst [m] | collisions | episodes | µs/decision |")
+    lines = [head, "|" + "---|" * 8]
+    for r in rows:
+        lines.append(
+            f"| {r[name_key]} | {r['tracking_cost_mean'] / 1e6:.3f} ± {r['tracking_cost_std'] / 1e6:.3f} "
+            f"| {r['rms_distance_mean']:.1f} | {r['min_separation_mean']:.1f} ± {r['min_separation_std']:.1f} "
+            f"| {r['min_separation_worst']:.1f} | {r['collisions']} | {r['episodes']} | {r['decision_time_us']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ evaluate
+def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
+             solver: str = "exact", line_search: str = "exact", progress: bool = True) -> list[dict]:
+    """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/PNG; return summaries."""
+    summaries, rows = [], []
+    for a in alphas:
+        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0)
+        res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
+        summaries.append({"policy": f"tracker α={a}", "alpha": a, **res.summary()})
+        rows += episode_rows(res, alpha=a)
+    write_csv(out / "episodes.csv", rows)
+    write_csv(out / "summary.csv", summaries)
+    (out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    (out / "summary.md").write_text(format_table(summaries) + "\n")
+    _scatter(rows, out / "cost_vs_separation.png")
+    return summaries
+
+
+def _scatter(rows, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for a in sorted({r["alpha"] for r in rows}):
+        sel = [r for r in rows if r["alpha"] == a]
+        ax.scatter([r["min_separation"] for r in sel], [r["tracking_cost"] / 1e6 for r in sel], s=12,
+                   alpha=0.7, label=f"α={a}")
+    ax.set_xlabel("minimum separation [m]")
+    ax.set_ylabel("tracking cost [km²·s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------ head-on
+def head_on_config(**overrides) -> UAVPursuitConfig:
+    """Fig. 2: 2 UAVs 1 km apart head-on at 25 m/s, target still at the centre, then +x."""
+    base = {"n_uavs": 2, "scenario": "head_on", "evader": "stationary_then_dash"}
+    return UAVPursuitConfig.from_dict({**base, **overrides})
+
+
+def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif: bool = True,
+            every: int = 1) -> list[dict]:
+    """Run Fig. 2 at each ``alpha``; trajectory plot, GIF and closest distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uav_pursuit_env.render import plot_trajectories, save_animation
+
+    results = []
+    fig, axes = plt.subplots(1, len(alphas), figsize=(6 * len(alphas), 5.5), squeeze=False)
+    for ax, a in zip(axes[0], alphas):
+        res = rollout(cfg, tracker_policy(cfg, a, r_th=r_th), [0], record=True)
+        sep = np.linalg.norm(res.uav_pos[:, 0, 1] - res.uav_pos[:, 0, 0], axis=-1)
+        k = int(np.argmin(sep))
+        row = {
+            "alpha": a,
+            "closest_distance_m": float(res.min_separation[0]),
+            "closest_sampled_distance_m": float(sep[k]),
+            "time_of_closest_s": k * cfg.dt,
+            "tracking_cost": float(res.tracking_cost[0]),
+            "rms_distance": float(res.rms_distance[0]),
+            "collisions": int(res.collisions[0]),
+        }
+        results.append(row)
+        plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], None, ax=ax,
+                          title=f"α = {a}: closest distance {row['closest_distance_m']:.0f} m")
+        ax.plot(*res.uav_pos[k, 0].T, "k:", lw=1)
+        write_csv(out / f"trajectory_alpha{a}.csv", [
+            {"t": t * cfg.dt, "uav0_x": p[0, 0], "uav0_y": p[0, 1], "uav1_x": p[1, 0], "uav1_y": p[1, 1],
+             "target_x": z[0], "target_y": z[1], "separation": d}
+            for t, (p, z, d) in enumerate(zip(res.uav_pos[:, 0], res.target_pos[:, 0], sep))
+        ])
+        if gif:
+            save_animation(episode_frames(cfg, res, 0, every=every), out / f"head_on_alpha{a}.gif")
+    fig.suptitle("Head-on encounter (paper Fig. 2)")
+    fig.tight_layout()
+    fig.savefig(out / "head_on.png", dpi=120)
+    plt.close(fig)
+    write_csv(out / "head_on.csv", results)
+    (out / "head_on.json").write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+# ------------------------------------------------------------------------------ sweep
+def sweep_config(n_uavs: int, **overrides) -> UAVPursuitConfig:
+    """[11]'s Monte Carlo: scenario ``random``, target at w_max in a fresh random heading."""
+    base = {"n_uavs": n_uavs, "scenario": "random", "evader": "random_heading"}
+    return UAVPursuitConfig.from_dict({**base, **overrides})
+
+
+def _sweep_job(job):
+    cfg_dict, alpha, seeds, r_th, line_search = job
+    cfg = UAVPursuitConfig.from_dict(cfg_dict)
+    res = rollout(cfg, tracker_policy(cfg, alpha, r_th=r_th, line_search=line_search, seed=0), seeds)
+    return cfg.n_uavs, alpha, res.min_separation, res.tracking_cost, res.collisions
+
+
+def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th: float = 1000.0,
+          workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True) -> dict:
+    """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere."""
+    from tqdm.auto import tqdm
+
+    seeds = list(range(seed0, seed0 + runs))
+    jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search) for n in cfgs for a in alphas]
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    results = []
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", disable=not progress):
+                results.append(r)
+    else:
+        for j in tqdm(jobs, desc="sweep", disable=not progress):
+            results.append(_sweep_job(j))
+    rows, per_run = [], []
+    for n, a, ms, cost, coll in results:
+        rows.append({
+            "n_uavs": n, "alpha": a, "runs": len(ms),
+            "min_sep_mean": float(np.mean(ms)), "min_sep_std": float(np.std(ms)),
+            "min_sep_worst": float(np.min(ms)),
+            "cost_mean": float(np.mean(cost)), "cost_std": float(np.std(cost)),
+            "collisions": int(np.sum(coll)),
+        })
+        per_run += [{"n_uavs": n, "alpha": a, "seed": s, "min_separation": float(m), "tracking_cost": float(c)}
+                    for s, m, c in zip(seeds, ms, cost)]
+    write_csv(out / "sweep.csv", rows)
+    write_csv(out / "sweep_runs.csv", per_run)
+    claims = {}
+    for n in cfgs:
+        sel = sorted((r for r in rows if r["n_uavs"] == n), key=lambda r: r["alpha"])
+        base = next((r for r in sel if r["alpha"] == 0.0), None)
+        if base is not None:
+            above = [r["alpha"] for r in sel if r["alpha"] > 0 and r["min_sep_mean"] > base["min_sep_mean"]]
+            others = [r["alpha"] for r in sel if r["alpha"] > 0]
+            claims[f"{n}_uavs"] = {
+                "alpha0_mean_min_sep": base["min_sep_mean"],
+                "alphas_above_alpha0": len(above),
+                "alphas_tested": len(others),
+                "claim_holds": len(above) == len(others) and len(others) > 0,
+                "alphas_not_above": [a for a in others if a not in above],
+            }
+        _sweep_plot(sel, out / f"sweep_{n}uav.png", n)
+    summary = {"rows": rows, "claims": claims, "seeds": [seeds[0], seeds[-1]]}
+    (out / "sweep.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _sweep_plot(rows, path: Path, n: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = np.array([r["alpha"] for r in rows])
+    m = np.array([r["min_sep_mean"] for r in rows])
+    s = np.array([r["min_sep_std"] for r in rows])
+    c = np.array([r["cost_mean"] for r in rows]) / 1e6
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.errorbar(a, m, yerr=s, fmt="o-", capsize=3, color="tab:blue", label="min separation, mean ± 1σ")
+    if len(rows) and rows[0]["alpha"] == 0.0:
+        ax.axhline(m[0], color="tab:blue", ls=":", lw=1, label="α = 0 mean")
+    ax.set_xlabel("α")
+    ax.set_ylabel("minimum inter-UAV distance [m]", color="tab:blue")
+    ax2 = ax.twinx()
+    ax2.plot(a, c, "s--", color="tab:red", label="tracking cost")
+    ax2.set_ylabel("tracking cost, mean [km²·s]", color="tab:red")
+    ax.set_title(f"{n} UAVs, {rows[0]['runs'] if rows else 0} runs per α (paper Fig. {'5' if n == 2 else '4'})")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,67 @@
+"""Every env and baseline CLI command runs end to end on a tiny budget."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from uav_pursuit_env.cli import main
+
+
+def test_render_writes_gif_plot_and_metrics(tmp_path):
+    out = tmp_path / "r"
+    assert main(["render", "--policy", "zero", "--set", "max_cycles=5", "--out", str(out)]) == 0
+    for f in ("episode.gif", "trajectory.png", "metrics.json", "config.json"):
+        assert (out / f).stat().st_size > 0
+    assert json.loads((out / "config.json").read_text())["env"]["max_cycles"] == 5
+
+
+def test_evaluate_prints_table_and_writes_results(tmp_path, capsys):
+    out = tmp_path / "e"
+    assert main(["evaluate", "--episodes", "3", "--alpha", "0,0.02", "--set", "max_cycles=6", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "tracking cost" in text and "α=0.02" in text
+    rows = json.loads((out / "summary.json").read_text())
+    assert [r["alpha"] for r in rows] == [0.0, 0.02] and rows[0]["episodes"] == 3
+    assert (out / "episodes.csv").read_text().count("\n") == 7
+    assert (out / "cost_vs_separation.png").exists()
+
+
+def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
+    out = tmp_path / "h"
+    assert main(["head-on", "--set", "max_cycles=8", "--every", "2", "--out", str(out)]) == 0
+    rows = json.loads((out / "head_on.json").read_text())
+    assert [r["alpha"] for r in rows] == [0.0, 0.02]
+    assert all(r["closest_distance_m"] > 0 for r in rows)
+    assert (out / "head_on.png").exists() and (out / "head_on_alpha0.02.gif").exists()
+    cfg = json.loads((out / "config.json").read_text())["env"]
+    assert cfg["scenario"] == "head_on" and cfg["evader"] == "stationary_then_dash"
+
+
+def test_sweep_runs_in_parallel_and_writes_figures(tmp_path):
+    out = tmp_path / "s"
+    args = ["sweep", "--runs", "2", "--alpha", "0,0.05", "--n-uavs", "2", "3", "--workers", "2",
+            "--set", "max_cycles=5", "--out", str(out)]
+    assert main(args) == 0
+    s = json.loads((out / "sweep.json").read_text())
+    assert len(s["rows"]) == 4 and set(s["claims"]) == {"2_uavs", "3_uavs"}
+    assert (out / "sweep_2uav.png").exists() and (out / "sweep_3uav.png").exists()
+
+
+def test_bad_cli_input_gives_clear_errors(tmp_path):
+    with pytest.raises(SystemExit, match="unknown config keys"):
+        main(["evaluate", "--set", "nope=1", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="v_min"):
+        main(["evaluate", "--set", "v_min=99", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="not found"):
+        main(["render", "--config", str(tmp_path / "missing.json"), "--out", str(tmp_path)])
+
+
+def test_console_script_help():
+    r = subprocess.run([sys.executable, "-m", "uav_pursuit_env.cli", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0
+    for cmd in ("render", "bench", "evaluate", "head-on", "sweep"):
+        assert cmd in r.stdout
