@@ -81,7 +81,10 @@ SOLVERS = ("exact", "sampling")
 
 SAMPLING_REL_GAP = 2e-3
 """Documented bound on the sampling solver's relative excess ``J/J_opt - 1`` on the
-property tests' state distribution (the benchmark reports the measured median/worst)."""
+property tests' state distribution. Measured on 1000 such states for each of the tests'
+four configs: median 0 (vertex optima are boundary samples), 99th percentile <= 3e-4,
+worst 6e-4 (5.7e-5 with the paper's values). The benchmark reports it on closed-loop
+states."""
 
 _ARC_SAMPLES = 33
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)

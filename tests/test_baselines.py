@@ -1,0 +1,374 @@
+"""The paper's tracker (baselines/): solvers, avoidance, Problem 1, decoding, closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from baselines import CollisionAvoidanceTracker, brute_force_command, worst_case_command
+from baselines.avoidance import avoidance_command, blend_command
+from baselines.solvers import SAMPLING_REL_GAP
+from uav_pursuit_env import dynamics as dyn
+from uav_pursuit_env.config import UAVPursuitConfig
+from uav_pursuit_env.core import UAVPursuitCore
+from uav_pursuit_env.tracking import (
+    quadratic_form,
+    quadratic_form_cost_xy,
+    unconstrained_minimiser,
+    worst_case_cost,
+)
+
+CFG = UAVPursuitConfig()
+CONFIGS = [
+    CFG,
+    UAVPursuitConfig(horizon_dt=1.0, dt=1.0),
+    UAVPursuitConfig(ux_min=-3.0, uy_min=-5.0, uy_max=5.0, r_min=150.0),  # inner disc bites
+    UAVPursuitConfig(horizon_dt=3.0, dt=3.0, v_min=15.0, v_max=45.0, w_max=25.0),
+]
+# derandomize: the same examples on every run (no flaky CI); the strategies draw their own
+# numpy seeds, so the examples are still varied
+SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def J(u, y, v, z, cfg):
+    return worst_case_cost(u, y, v, z, cfg.horizon_dt, cfg.w_max)
+
+
+@st.composite
+def states(draw, n=6):
+    """A batch of ``n`` UAV/target states in the global frame and a config. Speeds are
+    biased towards v_min (where the inner disc matters), target distances log-uniform."""
+    cfg = draw(st.sampled_from(CONFIGS))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    low = rng.random(n) < 0.4
+    s = np.where(low, cfg.v_min + rng.random(n) * 2.0, rng.uniform(cfg.v_min, cfg.v_max, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    v = s[:, None] * np.stack((np.cos(phi), np.sin(phi)), -1)
+    y = rng.uniform(-2000, 2000, (n, 2))
+    r = np.exp(rng.uniform(np.log(0.5), np.log(5000.0), n))
+    th = rng.uniform(0, 2 * np.pi, n)
+    z = y + r[:, None] * np.stack((np.cos(th), np.sin(th)), -1)
+    return cfg, y, v, z, rng
+
+
+# ----------------------------------------------------------------------------- tracking kernels
+def test_tracking_kernels_consistent():
+    rng = np.random.default_rng(0)
+    y, v, z = rng.normal(size=(3, 50, 2)) * np.array([100.0, 20.0, 300.0])[:, None, None]
+    u = rng.normal(size=(7, 50, 2)) * 5
+    p, q, lam = quadratic_form(y, v, z, 2.0, CFG.w_max)
+    f = quadratic_form_cost_xy(u[..., 0], u[..., 1], p[..., 0], p[..., 1], q[..., 0], q[..., 1], lam)
+    c = J(u, y, v, z, CFG) - 2.0**4 * f  # J = Dt^4 f + const, const independent of u
+    np.testing.assert_allclose(c, np.broadcast_to(c[0], c.shape), rtol=1e-9, atol=1e-6)
+    u0 = unconstrained_minimiser(y, v, z, 2.0, CFG.w_max)
+    for e in (np.array([1e-3, 0]), np.array([0, -1e-3])):
+        assert np.all(J(u0, y, v, z, CFG) <= J(u0 + e, y, v, z, CFG) + 1e-9)
+
+
+# ----------------------------------------------------------------------------- u*
+@settings(SETTINGS, max_examples=100)
+@given(states())
+def test_exact_feasible_and_matches_brute_force(case):
+    cfg, y, v, z, _ = case
+    u = worst_case_command(y, v, z, cfg)
+    assert u.shape == y.shape
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    ub = brute_force_command(y, v, z, cfg)
+    assert dyn.is_feasible(ub, v, cfg.horizon_dt, cfg).all()
+    je, jb = J(u, y, v, z, cfg), J(ub, y, v, z, cfg)
+    np.testing.assert_allclose(je, jb, rtol=1e-6)
+    assert np.all(je <= jb * (1 + 1e-9))  # never worse than the dense search
+
+
+def test_exact_inner_arc_case_matches_brute_force():
+    """Slow UAV, target behind: the relaxed optimum lies in the v_min disc, so u* must be
+    on the inner circle (speed after the interval exactly v_min)."""
+    cfg = CFG
+    rng = np.random.default_rng(3)
+    n = 64
+    s = cfg.v_min + rng.random(n) * 1.5
+    v = np.stack((s, np.zeros(n)), -1)
+    y = np.zeros((n, 2))
+    ang = np.pi + rng.uniform(-1.2, 1.2, n)
+    z = rng.uniform(20, 400, n)[:, None] * np.stack((np.cos(ang), np.sin(ang)), -1)
+    u = worst_case_command(y, v, z, cfg)
+    s1 = dyn.speed_of(v + cfg.horizon_dt * u)
+    on_arc = np.abs(s1 - cfg.v_min) < 1e-9
+    assert on_arc.sum() >= n // 2
+    ub = brute_force_command(y, v, z, cfg)
+    np.testing.assert_allclose(J(u, y, v, z, cfg), J(ub, y, v, z, cfg), rtol=1e-6)
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+
+
+def test_exact_broadcasts_and_scalar_state():
+    u = worst_case_command(np.zeros(2), np.array([25.0, 0.0]), np.array([500.0, 30.0]), CFG)
+    assert u.shape == (2,)
+    ys = np.zeros((3, 4, 2))
+    vs = np.broadcast_to([20.0, 15.0], (3, 4, 2))
+    zs = np.array([100.0, -50.0])
+    assert worst_case_command(ys, vs, zs, CFG).shape == (3, 4, 2)
+    with pytest.raises(ValueError):
+        worst_case_command(ys, vs, zs, CFG, solver="nope")
+
+
+@settings(SETTINGS, max_examples=10)
+@given(states(n=8))
+def test_sampling_solver_feasible_within_gap(case):
+    cfg, y, v, z, rng = case
+    u = worst_case_command(y, v, z, cfg, solver="sampling", rng=rng)
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    ue = worst_case_command(y, v, z, cfg)
+    je, js = J(ue, y, v, z, cfg), J(u, y, v, z, cfg)
+    assert np.all(js >= je * (1 - 1e-9))
+    assert np.all(js <= je * (1 + SAMPLING_REL_GAP))
+
+
+def test_sampling_solver_reproducible():
+    rng = np.random.default_rng(5)
+    y, z = rng.normal(size=(2, 16, 2)) * 300
+    v = np.broadcast_to([22.0, 0.0], (16, 2))
+    a = worst_case_command(y, v, z, CFG, solver="sampling", rng=7)
+    b = worst_case_command(y, v, z, CFG, solver="sampling", rng=np.random.default_rng(7))
+    np.testing.assert_array_equal(a, b)
+
+
+# ----------------------------------------------------------------------------- u_avd
+def test_head_on_both_turn_right():
+    """The paper's Fig. 2 geometry: exactly symmetric head-on; the tie-break makes both
+    UAVs turn right in their own body frames (lateral < 0)."""
+    y = np.array([[-500.0, 0.0], [500.0, 0.0]])
+    v = np.array([[25.0, 0.0], [-25.0, 0.0]])
+    others = y[::-1, None, :]
+    ua, active = avoidance_command(y, v, others, CFG, r_th=1000.0)
+    assert active.all()
+    ub = dyn.to_body(ua, v)
+    assert np.all(ub[:, 1] < -1.0)
+    np.testing.assert_allclose(ub[0], ub[1], atol=1e-9)  # mirror-symmetric decisions
+    assert dyn.is_feasible(ua, v, CFG.horizon_dt, CFG).all()
+
+
+def test_avoidance_points_away_and_is_on_boundary():
+    """Intruder on the left: u_avd turns right (and vice versa), and lies on the boundary."""
+    y = np.zeros((2, 2))
+    v = np.array([[25.0, 0.0], [25.0, 0.0]])
+    others = np.array([[[0.0, 300.0]], [[0.0, -300.0]]])
+    ua, _ = avoidance_command(y, v, others, CFG)
+    assert ua[0, 1] < 0 < ua[1, 1]
+    lat_lo, lat_hi = dyn.lateral_limits(25.0, CFG.horizon_dt, CFG)
+    np.testing.assert_allclose([ua[0, 1], ua[1, 1]], [lat_lo, lat_hi], atol=1e-9)
+
+
+def test_several_intruders_eq27_28():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        y = rng.normal(size=2) * 100
+        phi = rng.uniform(0, 2 * np.pi)
+        v = rng.uniform(CFG.v_min, CFG.v_max) * np.array([np.cos(phi), np.sin(phi)])
+        others = y + rng.normal(size=(3, 2)) * 300
+        singles = [avoidance_command(y, v, others[i:i + 1], CFG, r_th=5000)[0] for i in range(3)]
+        w = np.array([np.linalg.norm(u) / np.linalg.norm(others[i] - y) for i, u in enumerate(singles)])
+        avg = (w[:, None] * np.array(singles)).sum(0) / w.sum()
+        expect = dyn.project(avg, v, CFG.horizon_dt, CFG)
+        got, active = avoidance_command(y, v, others, CFG, r_th=5000)
+        assert active
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+        assert dyn.is_feasible(got, v, CFG.horizon_dt, CFG)
+
+
+def test_avoidance_ignores_far_and_masked():
+    y, v = np.zeros(2), np.array([25.0, 0.0])
+    others = np.array([[1500.0, 0.0], [0.0, 200.0]])
+    _, active = avoidance_command(y, v, others[:1], CFG, r_th=1000)
+    assert not active
+    _, active = avoidance_command(y, v, others, CFG, r_th=1000, mask=[True, False])
+    assert not active
+    ua, active = avoidance_command(y, v, others, CFG, r_th=1000)
+    ub, _ = avoidance_command(y, v, others[1:], CFG, r_th=1000)
+    assert active
+    np.testing.assert_allclose(ua, ub)
+
+
+# ----------------------------------------------------------------------------- Problem 1
+@st.composite
+def encounters(draw):
+    cfg, y, v, z, rng = draw(states(n=4))
+    others = y[:, None, :] + rng.normal(size=(4, 1, 2)) * 400
+    alpha = draw(st.sampled_from([0.005, 0.02, 0.1, 0.5]))
+    return cfg, y, v, z, others, alpha, rng
+
+
+@SETTINGS
+@given(encounters())
+def test_exact_line_search_is_smallest_feasible_gamma(case):
+    cfg, y, v, z, others, alpha, _ = case
+    us = worst_case_command(y, v, z, cfg)
+    ua, _ = avoidance_command(y, v, others, cfg, r_th=1e9)
+    u, gam, gmax = blend_command(y, v, z, us, ua, cfg, alpha=alpha)
+    jth = (1 + alpha) * J(us, y, v, z, cfg)
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    assert np.all(J(u, y, v, z, cfg) <= jth * (1 + 1e-12))
+    m = 20001
+    g = np.linspace(0.0, 1.0, m)[:, None]
+    for i in range(y.shape[0]):
+        if gmax[i] == 0:
+            continue
+        cand = ua[i] + g * (us[i] - ua[i])
+        ok = dyn.is_feasible(cand, v[i], cfg.horizon_dt, cfg) & (J(cand, y[i], v[i], z[i], cfg) <= jth[i])
+        g_grid = g[np.argmax(ok), 0] * gmax[i]  # ok[-1] (u*) is always true
+        step = gmax[i] / (m - 1)
+        assert gam[i] <= g_grid + 1e-9 * gmax[i]  # not larger than the grid's smallest
+        assert gam[i] >= g_grid - step - 1e-9 * gmax[i]  # no grid point well below it works
+        np.testing.assert_allclose(u[i], ua[i] + gam[i] / gmax[i] * (us[i] - ua[i]), atol=1e-9)
+
+
+@SETTINGS
+@given(encounters())
+def test_sampling_line_search_valid(case):
+    cfg, y, v, z, others, alpha, rng = case
+    us = worst_case_command(y, v, z, cfg)
+    ua, _ = avoidance_command(y, v, others, cfg, r_th=1e9)
+    u, gam, gmax = blend_command(y, v, z, us, ua, cfg, alpha=alpha, line_search="sampling", rng=rng)
+    _, gam_exact, _ = blend_command(y, v, z, us, ua, cfg, alpha=alpha)
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    assert np.all(J(u, y, v, z, cfg) <= (1 + alpha) * J(us, y, v, z, cfg) * (1 + 1e-12))
+    assert np.all(gam >= gam_exact - 1e-9 * gmax)
+    assert np.all(gam <= gmax)
+
+
+@SETTINGS
+@given(encounters(), st.sampled_from(["exact", "sampling"]), st.sampled_from(["centroid", "origin", "velocity"]))
+def test_tracker_cost_bound_and_feasible(case, line_search, centre):
+    """J_worst(u) <= (1 + alpha) J_worst(u*) and feasibility, whatever the variant."""
+    cfg, y, v, z, others, alpha, _ = case
+    tr = CollisionAvoidanceTracker(cfg, alpha=alpha, line_search=line_search, centre=centre, seed=0)
+    rel = dyn.to_body(others - y[:, None, :], np.broadcast_to(v[:, None, :], others.shape))
+    ub = tr.command_body(dyn.speed_of(v), dyn.to_body(z - y, v), rel, np.ones((4, 1), bool))
+    u = dyn.to_global(ub, v)
+    us = worst_case_command(y, v, z, cfg)
+    np.testing.assert_allclose(dyn.to_global(tr.last["u_star"], v), us, atol=1e-12)
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    assert np.all(J(u, y, v, z, cfg) <= (1 + alpha) * J(us, y, v, z, cfg) * (1 + 1e-12))
+
+
+def _one_intruder_obs(cfg, dist):
+    """Observations of two UAVs, ``dist`` apart, crossing; 1 neighbour slot."""
+    core = UAVPursuitCore(cfg, num_envs=1, seed=0)
+    state = {"uav_pos": np.array([[0.0, 0.0], [dist, 0.0]]),
+             "uav_vel": np.array([[25.0, 0.0], [0.0, 25.0]]),
+             "target_pos": np.array([300.0, 400.0])}
+    return core, core.reset(state=state)
+
+
+def test_nobody_within_r_th_gives_u_star():
+    cfg = CFG
+    core, obs = _one_intruder_obs(cfg, 1200.0)
+    tr = CollisionAvoidanceTracker(cfg, alpha=0.5, r_th=1000.0)
+    a = tr.act_batch(obs)
+    assert not tr.last["active"].any()
+    np.testing.assert_array_equal(a, dyn.body_to_action(tr.last["u_star"], cfg).reshape(a.shape))
+    tr2 = CollisionAvoidanceTracker(cfg, alpha=0.5, r_th=1300.0)
+    a2 = tr2.act_batch(obs)
+    assert tr2.last["active"].all() and not np.allclose(a2, a)
+
+
+def test_alpha_zero_gives_u_star_exactly():
+    cfg = UAVPursuitConfig(n_uavs=4, evader="random_heading")
+    core = UAVPursuitCore(cfg, num_envs=8, seed=1)
+    obs = core.reset()
+    for ls in ("exact", "sampling"):
+        tr = CollisionAvoidanceTracker(cfg, alpha=0.0, line_search=ls, seed=0)
+        ub = tr.command_body(*tr.decode(obs))
+        assert tr.last["active"].any()
+        np.testing.assert_array_equal(ub, tr.last["u_star"])
+    us = worst_case_command(core.pos, core.vel, core.tpos[:, None, :], cfg)
+    ug = dyn.to_global(ub.reshape(8, 4, 2), core.vel)
+    np.testing.assert_allclose(ug, us, atol=1e-3)  # float32 observations vs true state
+
+
+# ----------------------------------------------------------------------------- tracker / env
+def test_decoding_matches_true_state_and_env_leaves_actions():
+    """act_batch on the core's (float32) observations == act_state on the true state, and
+    the env's projection leaves the tracker's actions (nearly) unchanged."""
+    cfg = UAVPursuitConfig(n_uavs=3, evader="random_heading", max_cycles=40)
+    core = UAVPursuitCore(cfg, num_envs=16, seed=4)
+    obs = core.reset()
+    tr = CollisionAvoidanceTracker(cfg)
+    worst = 0.0
+    active = 0
+    for _ in range(cfg.max_cycles):
+        a = tr.act_batch(obs)
+        active += tr.last["active"].sum()
+        b = tr.act_state(core.pos, core.vel, core.tpos)
+        worst = max(worst, np.abs(a - b).max())
+        obs = core.step(b).obs
+        assert core.clip.max() <= 1e-9  # true-state commands: unchanged by the env
+    assert active > 0
+    assert worst <= 1e-4
+
+
+def test_act_dict_matches_batch_and_env_clip():
+    from uav_pursuit_env import parallel_env
+
+    env = parallel_env(n_uavs=3, evader="random_heading", max_cycles=20)
+    obs, _ = env.reset(seed=3)
+    tr = CollisionAvoidanceTracker(env.config)
+    for _ in range(20):
+        acts = tr.act(obs)
+        assert set(acts) == set(env.agents)
+        batch = tr.act_batch(np.stack([obs[a] for a in env.agents]))
+        for i, ag in enumerate(env.agents):
+            assert acts[ag].dtype == np.float32 and env.action_space(ag).contains(acts[ag])
+            np.testing.assert_allclose(acts[ag], batch[i], atol=1e-6)
+        obs, _, term, trunc, infos = env.step(acts)
+        for ag in acts:
+            assert infos[ag]["clip"] <= 1e-4
+        if any(term.values()) or any(trunc.values()):
+            break
+
+
+def test_each_uav_uses_only_its_own_observation():
+    cfg = UAVPursuitConfig(n_uavs=3)
+    core = UAVPursuitCore(cfg, num_envs=4, seed=0)
+    obs = core.reset()
+    tr = CollisionAvoidanceTracker(cfg)
+    full = tr.act_batch(obs)
+    for i in range(3):
+        np.testing.assert_array_equal(tr.act_batch(obs[:, i]), full[:, i])
+
+
+def test_act_skips_the_target_agent():
+    from uav_pursuit_env import parallel_env
+
+    env = parallel_env(n_uavs=2, evader="agent", max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    acts = CollisionAvoidanceTracker(env.config).act(obs)
+    assert set(acts) == {"uav_0", "uav_1"}
+
+
+def test_tracker_rejects_bad_arguments():
+    for kw in ({"solver": "x"}, {"line_search": "x"}, {"centre": "x"}, {"alpha": -1.0}, {"r_th": -1.0}):
+        with pytest.raises(ValueError):
+            CollisionAvoidanceTracker(CFG, **kw)
+    with pytest.raises(ValueError):
+        CollisionAvoidanceTracker(CFG).act_batch(np.zeros((3, 5)))
+
+
+# ----------------------------------------------------------------------------- closed loop
+def test_monte_carlo_alpha_increases_mean_min_separation():
+    """[11]'s Monte Carlo, 2 UAVs (positions ±100 m, random headings, 25 m/s, target ±200 m,
+    fresh random target heading every step), 64 seeded runs of the default episode: the
+    mean minimum separation is larger with avoidance (alpha = 0.02) than without."""
+    cfg = UAVPursuitConfig(n_uavs=2, evader="random_heading")
+    res = {}
+    for alpha in (0.0, 0.02):
+        core = UAVPursuitCore(cfg, num_envs=64, seed=2024)
+        obs = core.reset()
+        tr = CollisionAvoidanceTracker(cfg, alpha=alpha)
+        for _ in range(cfg.max_cycles):
+            obs = core.step(tr.act_batch(obs)).obs
+        res[alpha] = core.metrics()["min_separation"]
+    assert res[0.02].mean() > res[0.0].mean()
