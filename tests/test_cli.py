@@ -19,6 +19,12 @@ def test_render_writes_gif_plot_and_metrics(tmp_path):
     assert json.loads((out / "config.json").read_text())["env"]["max_cycles"] == 5
 
 
+def test_render_writes_mp4(tmp_path):
+    out = tmp_path / "m"
+    assert main(["render", "--policy", "random", "--format", "mp4", "--set", "max_cycles=4", "--out", str(out)]) == 0
+    assert (out / "episode.mp4").stat().st_size > 1000
+
+
 def test_evaluate_prints_table_and_writes_results(tmp_path, capsys):
     out = tmp_path / "e"
     assert main(["evaluate", "--episodes", "3", "--alpha", "0,0.02", "--set", "max_cycles=6", "--out", str(out)]) == 0

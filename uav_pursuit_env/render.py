@@ -114,12 +114,9 @@ def save_animation(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10
     if path.suffix.lower() == ".gif":
         iio.imwrite(path, np.stack(frames), duration=1000.0 / fps, loop=0)
     elif path.suffix.lower() == ".mp4":
-        try:
-            iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264", plugin="pyav")
-        except Exception:
-            import imageio
+        import imageio  # the ffmpeg plugin (imageio-ffmpeg, in the `render` extra)
 
-            imageio.mimwrite(path, frames, fps=fps)
+        imageio.mimwrite(path, frames, fps=fps, macro_block_size=1)
     else:
         raise ValueError(f"animation path must end in .gif or .mp4, got {path}")
     return path
