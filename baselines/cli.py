@@ -92,7 +92,7 @@ def add_subcommands(sub) -> None:
     p = sub.add_parser("sweep", help="paper Figs. 5 and 4: Monte Carlo over alpha for 2 and 5 UAVs")
     common(p, None)
     p.add_argument("--n-uavs", type=int, nargs="+", default=[2, 5])
-    p.add_argument("--runs", type=int, default=200, help="Monte Carlo runs per alpha and team size")
+    p.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per alpha and team size")
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
