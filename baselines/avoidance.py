@@ -8,10 +8,15 @@ Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (NOTES §
     * ``r`` is the **escape direction**, from the other UAV to this one;
     * the centre of the control set is the **area centroid of the feasible set**
       (64-point midpoint quadrature over the lateral range). Alternatives:
-      ``centre="origin"`` (zero acceleration) and ``centre="velocity"`` (the common
+      ``centre="origin"`` (zero acceleration), ``centre="velocity"`` (the common
       centre ``-v/h`` of the two speed circles; it lies outside the set, so eq. 19 is
       then evaluated literally on 129 samples per boundary piece, vertices included,
-      ties to the right);
+      ties to the right) and ``centre="box"`` (*interpretation*: the paper calls eq. 5
+      the "control input constraints" and eqs. 6–7 "state constraints", so "the centre
+      of the control input space" is read as the middle of the eq. 5 acceleration box,
+      ``((ux_min + ux_max)/2, (uy_min + uy_max)/2)``, while the boundary points stay
+      those of the velocity-dependent feasible set; the box centre can lie outside that
+      set at high speed, so eq. 19 is evaluated literally as for ``"velocity"``);
     * ``u_avd`` is the **boundary point itself** with the largest score
       ``s_p = r . u_p / (|r| |u_p|)``, ``u_p`` = boundary point − centre. The score is 1
       exactly on the ray from the centre along ``r``, so for a centre inside the set the
@@ -24,6 +29,21 @@ Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (NOTES §
       by the UAV's right (body ``(0, -1)``), so in a symmetric head-on encounter **both
       UAVs turn right** (rules of the air). An intruder at exactly zero distance is
       treated the same way.
+    * **Head-on cone** (option ``head_on_cone_deg``, default ``0`` = off, i.e. the
+      exact-symmetry tie-break above only): the same turn-right escape direction whenever
+      the intruder is ahead within ``head_on_cone_deg`` of the nose (``-r_lon >=
+      cos(cone) |r|``) **and closing** (range rate ``nb . nbv <= 0``; with unknown
+      relative velocity, taken as 0, every intruder counts as closing). This extends the
+      rules-of-the-air choice to near-head-on encounters (in the paper's Fig. 2 geometry
+      the exact tie-break fires only at the first step, after which ``r`` points almost
+      straight back and ``u_avd`` is mere braking).
+    * **Escape vector** (option ``escape``): ``"position"`` (default, NOTES §3) is ``r``
+      above. ``"cpa"`` (*interpretation*, not NOTES): ``r`` is the predicted miss vector
+      at the closest point of approach, ``-(nb + t_cpa nbv)`` with ``t_cpa =
+      max(0, -nb . nbv / |nbv|^2)`` (other minus own, straight-line relative motion) —
+      the direction that increases the miss distance; it equals the position escape
+      once the intruder is receding (``t_cpa = 0``). A miss vector shorter than
+      ``head_on_tol |r|`` (collision course) takes the turn-right tie-break.
 
 Several intruders (eqs. 27–28)
     ``u_avd = sum_i s_i u_avd^i / sum_i s_i`` with ``s_i = |u_avd^i| / |r_i|`` over the
@@ -63,7 +83,8 @@ from uav_pursuit_env.dynamics import lateral_limits_xy, longitudinal_limits_xy, 
 from uav_pursuit_env.tracking import quadratic_form_cost_xy, quadratic_form_xy, worst_case_cost_xy
 
 LINE_SEARCHES = ("exact", "sampling")
-CENTRES = ("centroid", "origin", "velocity")
+CENTRES = ("centroid", "origin", "velocity", "box")
+ESCAPES = ("position", "cpa")
 _CENTROID_NODES = 64
 _BOUNDARY_SAMPLES = 129
 _INNER_RTOL = 1e-10  # relative tolerance on (v_min/h)^2 for "inside the inner disc"
@@ -158,14 +179,20 @@ def best_boundary_point_xy(gx, gy, ex, ey, s, h, lim):  # pragma: no cover - com
 
 
 @njit(cache=True, error_model="numpy")
-def avoidance_body_xy(s, nb, mask, r_th, h, lim, centre_mode, head_on_tol):  # pragma: no cover
+def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, cone_cos,
+                      escape_mode):  # pragma: no cover
     """Combined ``u_avd`` (eqs. 19, 27, 28) for neighbours at body-frame offsets ``nb``
-    ``(K, 2)`` (other minus own) with validity ``mask`` ``(K,)``. Returns
-    ``(lon, lat, n_intruders)``; with no intruder within ``r_th`` the command is ``(0, 0)``."""
+    ``(K, 2)`` (other minus own), relative velocities ``nbv`` ``(K, 2)`` (other minus own;
+    zeros when unknown) and validity ``mask`` ``(K,)``. ``cone_cos``: cosine of the
+    head-on cone half-angle (``> 1`` disables the cone); ``escape_mode``: index into
+    :data:`ESCAPES`. Returns ``(lon, lat, n_intruders)``; with no intruder within ``r_th``
+    the command is ``(0, 0)``."""
     if centre_mode == 1:
         gx, gy = 0.0, 0.0
     elif centre_mode == 2:
         gx, gy = -s / h, 0.0
+    elif centre_mode == 3:  # middle of the eq. 5 acceleration box
+        gx, gy = 0.5 * (lim[3] + lim[4]), 0.5 * (lim[5] + lim[6])
     else:
         gx, gy = centroid_body_xy(s, h, lim)
     sx, sy, sw = 0.0, 0.0, 0.0
@@ -178,11 +205,23 @@ def avoidance_body_xy(s, nb, mask, r_th, h, lim, centre_mode, head_on_tol):  # p
         dist = math.sqrt(rx * rx + ry * ry)
         if dist > r_th:
             continue
-        if dist == 0.0 or (rx < 0.0 and abs(ry) <= head_on_tol * dist):
-            ex, ey = 0.0, -1.0  # head-on tie-break: turn right
+        vx, vy = nbv[k, 0], nbv[k, 1]
+        closing = nb[k, 0] * vx + nb[k, 1] * vy <= 0.0  # range rate <= 0 (or unknown)
+        if escape_mode == 1:
+            # predicted miss vector at the closest point of approach (if still ahead in time)
+            v2 = vx * vx + vy * vy
+            t_cpa = max(0.0, -(nb[k, 0] * vx + nb[k, 1] * vy) / v2) if v2 > 0.0 else 0.0
+            mx, my = rx - t_cpa * vx, ry - t_cpa * vy
         else:
-            ex, ey = rx / dist, ry / dist
-        if centre_mode == 2:
+            mx, my = rx, ry
+        mdist = math.sqrt(mx * mx + my * my)
+        if (dist == 0.0 or (rx < 0.0 and abs(ry) <= head_on_tol * dist)
+                or mdist <= head_on_tol * dist
+                or (rx < 0.0 and closing and -rx >= cone_cos * dist)):
+            ex, ey = 0.0, -1.0  # head-on tie-break / cone: turn right
+        else:
+            ex, ey = mx / mdist, my / mdist
+        if centre_mode >= 2:  # the centre may lie outside the set: eq. 19 literally
             ux, uy = best_boundary_point_xy(gx, gy, ex, ey, s, h, lim)
         else:
             ux, uy = ray_boundary_xy(gx, gy, ex, ey, s, h, lim)
@@ -270,11 +309,13 @@ def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus):  #
 
 
 @njit(cache=True, error_model="numpy")
-def tracker_batch(s, d, nb, mask, u_star, alpha, r_th, h, w_max, lim, taus, centre_mode,
-                  head_on_tol, out, u_avd, gamma, gamma_max, active):  # pragma: no cover
+def tracker_batch(s, d, nb, nbv, mask, u_star, alpha, r_th, h, w_max, lim, taus, centre_mode,
+                  head_on_tol, cone_cos, escape_mode, out, u_avd, gamma, gamma_max,
+                  active):  # pragma: no cover
     """The whole avoidance step for ``n`` UAVs (body frame); ``u_star`` given."""
     for i in range(s.shape[0]):
-        ax, ay, cnt = avoidance_body_xy(s[i], nb[i], mask[i], r_th, h, lim, centre_mode, head_on_tol)
+        ax, ay, cnt = avoidance_body_xy(s[i], nb[i], nbv[i], mask[i], r_th, h, lim, centre_mode,
+                                        head_on_tol, cone_cos, escape_mode)
         active[i] = cnt > 0
         u_avd[i, 0], u_avd[i, 1] = ax, ay
         if cnt == 0:
@@ -293,11 +334,20 @@ def tracker_batch(s, d, nb, mask, u_star, alpha, r_th, h, w_max, lim, taus, cent
 # ------------------------------------------------------------------------------------------
 # array API (global frame)
 # ------------------------------------------------------------------------------------------
-def _check(line_search: str, centre: str) -> None:
+def _check(line_search: str, centre: str, escape: str = "position", head_on_cone_deg: float = 0.0) -> None:
     if line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
     if centre not in CENTRES:
         raise ValueError(f"centre must be one of {CENTRES}, got {centre!r}")
+    if escape not in ESCAPES:
+        raise ValueError(f"escape must be one of {ESCAPES}, got {escape!r}")
+    if not 0.0 <= head_on_cone_deg < 90.0:
+        raise ValueError(f"head_on_cone_deg must be in [0, 90), got {head_on_cone_deg!r}")
+
+
+def cone_cosine(head_on_cone_deg: float) -> float:
+    """The kernel's ``cone_cos``: ``cos`` of the half-angle, or 2 (never met) for 0 (off)."""
+    return math.cos(math.radians(head_on_cone_deg)) if head_on_cone_deg > 0.0 else 2.0
 
 
 def draw_taus(rng: np.random.Generator, n: int, n_gamma: int) -> np.ndarray:
@@ -306,33 +356,40 @@ def draw_taus(rng: np.random.Generator, n: int, n_gamma: int) -> np.ndarray:
 
 
 def avoidance_body(speed, nb, mask, config: UAVPursuitConfig, r_th: float = 1000.0,
-                   centre: str = "centroid", head_on_tol: float = 1e-6):
-    """``u_avd`` (body frame) for flat arrays ``speed (n,)``, ``nb (n, K, 2)``, ``mask (n, K)``;
-    returns ``(u_avd (n, 2), n_intruders (n,))``."""
-    _check("exact", centre)
+                   centre: str = "centroid", head_on_tol: float = 1e-6, nbv=None,
+                   head_on_cone_deg: float = 0.0, escape: str = "position"):
+    """``u_avd`` (body frame) for flat arrays ``speed (n,)``, ``nb (n, K, 2)``, ``mask (n, K)``
+    and optional relative velocities ``nbv (n, K, 2)`` (other minus own; ``None`` = unknown,
+    taken as 0); returns ``(u_avd (n, 2), n_intruders (n,))``."""
+    _check("exact", centre, escape, head_on_cone_deg)
     s = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
     nb = np.ascontiguousarray(nb, dtype=np.float64).reshape(s.shape[0], -1, 2)
+    nbv = np.zeros_like(nb) if nbv is None else np.ascontiguousarray(nbv, dtype=np.float64).reshape(nb.shape)
     mask = np.ascontiguousarray(mask, dtype=np.bool_).reshape(s.shape[0], -1)
     out = np.zeros((s.shape[0], 2))
     cnt = np.zeros(s.shape[0], dtype=np.int64)
-    _avoid_batch(s, nb, mask, float(r_th), float(config.horizon_dt), dyn.limits(config),
-                 CENTRES.index(centre), float(head_on_tol), out, cnt)
+    _avoid_batch(s, nb, nbv, mask, float(r_th), float(config.horizon_dt), dyn.limits(config),
+                 CENTRES.index(centre), float(head_on_tol), cone_cosine(head_on_cone_deg),
+                 ESCAPES.index(escape), out, cnt)
     return out, cnt
 
 
 @njit(cache=True, error_model="numpy")
-def _avoid_batch(s, nb, mask, r_th, h, lim, centre_mode, head_on_tol, out, cnt):  # pragma: no cover
+def _avoid_batch(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, cone_cos, escape_mode,
+                 out, cnt):  # pragma: no cover
     for i in range(s.shape[0]):
         out[i, 0], out[i, 1], cnt[i] = avoidance_body_xy(
-            s[i], nb[i], mask[i], r_th, h, lim, centre_mode, head_on_tol
+            s[i], nb[i], nbv[i], mask[i], r_th, h, lim, centre_mode, head_on_tol, cone_cos, escape_mode
         )
 
 
 def avoidance_command(y, v, others, config: UAVPursuitConfig, r_th: float = 1000.0, mask=None,
-                      centre: str = "centroid", head_on_tol: float = 1e-6):
+                      centre: str = "centroid", head_on_tol: float = 1e-6, others_vel=None,
+                      head_on_cone_deg: float = 0.0, escape: str = "position"):
     """``u_avd`` in the GLOBAL frame for UAVs at ``y``, ``v`` (``(..., 2)``) with other UAVs
-    at ``others`` (``(..., K, 2)``, optional validity ``mask`` ``(..., K)``). Returns
-    ``(u_avd (..., 2), active (...))``; ``u_avd`` is 0 where nobody is within ``r_th``."""
+    at ``others`` (``(..., K, 2)``, optional validity ``mask`` ``(..., K)`` and optional
+    velocities ``others_vel`` ``(..., K, 2)``; ``None`` = unknown, relative velocity 0).
+    Returns ``(u_avd (..., 2), active (...))``; ``u_avd`` is 0 where nobody is within ``r_th``."""
     y = np.asarray(y, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     others = np.asarray(others, dtype=np.float64)
@@ -341,9 +398,14 @@ def avoidance_command(y, v, others, config: UAVPursuitConfig, r_th: float = 1000
     others = np.broadcast_to(others, (*shape, *others.shape[-2:]))
     k = others.shape[-2]
     m = np.ones((*shape, k), dtype=bool) if mask is None else np.broadcast_to(mask, (*shape, k))
-    rel = dyn.to_body(others - y[..., None, :], np.broadcast_to(v[..., None, :], others.shape))
+    vb = np.broadcast_to(v[..., None, :], others.shape)
+    rel = dyn.to_body(others - y[..., None, :], vb)
+    relv = None
+    if others_vel is not None:
+        ov = np.broadcast_to(np.asarray(others_vel, dtype=np.float64), others.shape)
+        relv = dyn.to_body(ov - vb, vb).reshape(-1, k, 2)
     ub, cnt = avoidance_body(dyn.speed_of(v), rel.reshape(-1, k, 2), m.reshape(-1, k), config,
-                             r_th, centre, head_on_tol)
+                             r_th, centre, head_on_tol, relv, head_on_cone_deg, escape)
     return dyn.to_global(ub.reshape(*shape, 2), v), cnt.reshape(shape) > 0
 
 

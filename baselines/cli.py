@@ -32,12 +32,17 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _avoidance_kw(args) -> dict:
+    return {"centre": args.centre, "head_on_cone_deg": args.head_on_cone, "escape": args.escape}
+
+
 def _head_on(args) -> int:
     from .experiments import head_on
 
     cfg = env_config_from_args(args, scenario="head_on", n_uavs=2)
-    out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th)
-    rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every)
+    kw = _avoidance_kw(args)
+    out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, **kw)
+    rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every, **kw)
     for r in rows:
         print(f"alpha = {r['alpha']:<6} closest distance {r['closest_distance_m']:7.1f} m "
               f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {r['tracking_cost'] / 1e6:.2f} km²·s")
@@ -53,10 +58,11 @@ def _sweep(args) -> int:
     base = env_config_from_args(args, scenario="random", evader="random_heading").to_dict()
     base.pop("n_uavs")
     cfgs = {n: sweep_config(n, **base) for n in args.n_uavs}
+    kw = _avoidance_kw(args)
     out = prepare_out(args.out, env={n: c.to_dict() for n, c in cfgs.items()}, alphas=alphas, runs=args.runs,
-                      r_th=args.r_th, seed0=args.seed, line_search=args.line_search)
+                      r_th=args.r_th, seed0=args.seed, line_search=args.line_search, **kw)
     summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
-                    line_search=args.line_search)
+                    line_search=args.line_search, **kw)
     print(f"{'N':>3} {'alpha':>6} {'min sep mean':>13} {'std':>7} {'worst':>7} {'cost [km²s]':>12} {'coll':>5}")
     for r in summary["rows"]:
         print(f"{r['n_uavs']:>3} {r['alpha']:>6.3f} {r['min_sep_mean']:>13.1f} {r['min_sep_std']:>7.1f} "
@@ -64,6 +70,30 @@ def _sweep(args) -> int:
     print(json.dumps(summary["claims"], indent=2))
     print(f"wrote {out}/sweep.csv, sweep_runs.csv, sweep.json, sweep_*uav.png")
     return 0
+
+
+def _cone(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--head-on-cone must be a number of degrees, got {text!r}") from None
+    if not 0.0 <= val < 90.0:
+        raise argparse.ArgumentTypeError(f"--head-on-cone must be in [0, 90) degrees, got {val}")
+    return val
+
+
+def add_avoidance_args(p) -> None:
+    """Options of eq. 19 (``u_avd``); defaults are the NOTES §3 reading."""
+    from .avoidance import CENTRES, ESCAPES
+
+    p.add_argument("--centre", choices=list(CENTRES), default="centroid",
+                   help="centre of the control set in eq. 19 (default: centroid, NOTES §3)")
+    p.add_argument("--head-on-cone", type=_cone, default=0.0, metavar="DEG",
+                   help="turn right whenever the intruder is ahead within DEG of the nose and closing "
+                        "(default 0: exact-symmetry tie-break only)")
+    p.add_argument("--escape", choices=list(ESCAPES), default="position",
+                   help="r in eq. 19: 'position' (default, from the other UAV to this one) or 'cpa' "
+                        "(interpretation: the predicted miss vector at closest approach)")
 
 
 def add_subcommands(sub) -> None:
@@ -86,6 +116,7 @@ def add_subcommands(sub) -> None:
     p.set_defaults(_env_defaults={"evader": "stationary_then_dash"})
     p.add_argument("--every", type=int, default=1, help="keep every n-th frame of the GIF")
     p.add_argument("--no-gif", action="store_true")
+    add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/head_on"))
     p.set_defaults(func=_head_on)
 
@@ -96,5 +127,6 @@ def add_subcommands(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/sweep"))
     p.set_defaults(func=_sweep)

@@ -27,6 +27,8 @@ PAPER_ALPHAS = tuple(np.round(np.arange(0.0, 0.0951, 0.005), 3))
 
 
 def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
+    """``act_batch`` of a :class:`CollisionAvoidanceTracker`; ``kw`` go to its constructor
+    (e.g. ``r_th``, ``centre``, ``head_on_cone_deg``, ``escape``)."""
     return CollisionAvoidanceTracker(cfg, alpha=alpha, **kw).act_batch
 
 
@@ -113,8 +115,9 @@ def head_on_config(**overrides) -> UAVPursuitConfig:
 
 
 def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif: bool = True,
-            every: int = 1) -> list[dict]:
-    """Run Fig. 2 at each ``alpha``; trajectory plot, GIF and closest distance."""
+            every: int = 1, **tracker_kw) -> list[dict]:
+    """Run Fig. 2 at each ``alpha``; trajectory plot, GIF and closest distance.
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,7 +128,7 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
     results = []
     fig, axes = plt.subplots(1, len(alphas), figsize=(6 * len(alphas), 5.5), squeeze=False)
     for ax, a in zip(axes[0], alphas):
-        res = rollout(cfg, tracker_policy(cfg, a, r_th=r_th), [0], record=True)
+        res = rollout(cfg, tracker_policy(cfg, a, r_th=r_th, **tracker_kw), [0], record=True)
         sep = np.linalg.norm(res.uav_pos[:, 0, 1] - res.uav_pos[:, 0, 0], axis=-1)
         k = int(np.argmin(sep))
         row = {
@@ -165,19 +168,22 @@ def sweep_config(n_uavs: int, **overrides) -> UAVPursuitConfig:
 
 
 def _sweep_job(job):
-    cfg_dict, alpha, seeds, r_th, line_search = job
+    cfg_dict, alpha, seeds, r_th, line_search, tracker_kw = job
     cfg = UAVPursuitConfig.from_dict(cfg_dict)
-    res = rollout(cfg, tracker_policy(cfg, alpha, r_th=r_th, line_search=line_search, seed=0), seeds)
+    res = rollout(cfg, tracker_policy(cfg, alpha, r_th=r_th, line_search=line_search, seed=0, **tracker_kw),
+                  seeds)
     return cfg.n_uavs, alpha, res.min_separation, res.tracking_cost, res.collisions
 
 
 def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th: float = 1000.0,
-          workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True) -> dict:
-    """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere."""
+          workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True,
+          **tracker_kw) -> dict:
+    """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere.
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
     from tqdm.auto import tqdm
 
     seeds = list(range(seed0, seed0 + runs))
-    jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search) for n in cfgs for a in alphas]
+    jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search, dict(tracker_kw)) for n in cfgs for a in alphas]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     results = []
     if workers > 1:

@@ -2,9 +2,10 @@
 
 Each UAV decides from **its own observation only** (exactly what a learned policy reads):
 it decodes, in its body frame, its speed ``s = obs[4] V``, the target's offset
-``obs[0:2] P`` and the offsets of the ``K`` nearest other UAVs in its neighbour slots
-(``mask`` = slot valid, i.e. within ``sensing_range``); its own position is 0 and its
-velocity ``(s, 0)``. Then, per decision:
+``obs[0:2] P`` and the offsets (and relative velocities, used only by the options
+``head_on_cone_deg`` and ``escape="cpa"``) of the ``K`` nearest other UAVs in its
+neighbour slots (``mask`` = slot valid, i.e. within ``sensing_range``); its own position
+is 0 and its velocity ``(s, 0)``. Then, per decision:
 
 1. ``u* = argmin J_worst`` over the feasible set for ``h = horizon_dt``
    (:mod:`baselines.solvers`, ``solver="exact"`` or ``"sampling"``);
@@ -36,7 +37,7 @@ from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
 from uav_pursuit_env.core import NEIGHBOR_DIM, OWN_DIM, obs_dim
 
-from .avoidance import CENTRES, LINE_SEARCHES, draw_taus, tracker_batch
+from .avoidance import CENTRES, ESCAPES, LINE_SEARCHES, _check, cone_cosine, draw_taus, tracker_batch
 from .solvers import SOLVERS, exact_body, sampling_body
 
 
@@ -54,8 +55,14 @@ class CollisionAvoidanceTracker:
     seed: seed of the generator used by the sampling variants.
     n_gamma: number of random ``gamma`` in Algorithm 1 (the paper does not give it).
     centre: the centre of the control set in eq. 19: ``"centroid"`` (default, NOTES §3),
-        ``"origin"`` or ``"velocity"`` (see :mod:`baselines.avoidance`).
+        ``"origin"``, ``"velocity"`` or ``"box"`` (see :mod:`baselines.avoidance`).
     head_on_tol: head-on tie-break threshold on ``|r_lat| / |r|`` (both turn right).
+    head_on_cone_deg: half-angle (degrees, in ``[0, 90)``) of the rules-of-the-air cone:
+        an intruder ahead within this bearing of the nose and closing makes the UAV take
+        its right as the escape direction. ``0`` (default, NOTES §3) = exact symmetry only.
+    escape: the vector ``r`` of eq. 19: ``"position"`` (default, NOTES §3: from the other
+        UAV to this one) or ``"cpa"`` (interpretation: the predicted miss vector at the
+        closest point of approach). See :mod:`baselines.avoidance`.
     """
 
     def __init__(
@@ -69,6 +76,8 @@ class CollisionAvoidanceTracker:
         n_gamma: int = 100,
         centre: str = "centroid",
         head_on_tol: float = 1e-6,
+        head_on_cone_deg: float = 0.0,
+        escape: str = "position",
     ):
         self.config = cfg = config if config is not None else UAVPursuitConfig()
         if solver not in SOLVERS:
@@ -77,6 +86,7 @@ class CollisionAvoidanceTracker:
             raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
         if centre not in CENTRES:
             raise ValueError(f"centre must be one of {CENTRES}, got {centre!r}")
+        _check(line_search, centre, escape, float(head_on_cone_deg))
         if not (alpha >= 0.0 and np.isfinite(alpha)):
             raise ValueError(f"alpha must be finite and >= 0, got {alpha!r}")
         if not r_th >= 0.0:
@@ -86,6 +96,7 @@ class CollisionAvoidanceTracker:
         self.alpha, self.r_th = float(alpha), float(r_th)
         self.solver, self.line_search = solver, line_search
         self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, float(head_on_tol)
+        self.head_on_cone_deg, self.escape = float(head_on_cone_deg), escape
         self.obs_dim = obs_dim(cfg)
         self.k = cfg.k
         self._lim = dyn.limits(cfg)
@@ -96,9 +107,11 @@ class CollisionAvoidanceTracker:
         self.rng = np.random.default_rng(seed)
 
     # ---------------------------------------------------------------------------- core
-    def command_body(self, speed, d, nb, mask) -> np.ndarray:
+    def command_body(self, speed, d, nb, mask, nbv=None) -> np.ndarray:
         """Body-frame commands for flat inputs: ``speed (n,)``, target offsets ``d (n, 2)``,
-        neighbour offsets ``nb (n, K, 2)`` and ``mask (n, K)``. Diagnostics of the last call
+        neighbour offsets ``nb (n, K, 2)``, ``mask (n, K)`` and optional neighbour relative
+        velocities ``nbv (n, K, 2)`` (``None``: unknown, taken as 0; only the cone's
+        "closing" test and ``escape="cpa"`` use them). Diagnostics of the last call
         (``u_star``, ``u_avd``, ``gamma``, ``gamma_max``, ``active``) are in :attr:`last`."""
         cfg = self.config
         s = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
@@ -106,6 +119,10 @@ class CollisionAvoidanceTracker:
         d = np.ascontiguousarray(d, dtype=np.float64).reshape(n, 2)
         nb = np.ascontiguousarray(nb, dtype=np.float64).reshape(n, -1, 2)
         mask = np.ascontiguousarray(mask, dtype=np.bool_).reshape(n, -1)
+        if nbv is None:
+            nbv = np.zeros_like(nb)
+        else:
+            nbv = np.ascontiguousarray(nbv, dtype=np.float64).reshape(nb.shape)
         if self.solver == "exact":
             u_star = exact_body(s, d, cfg)
         else:
@@ -120,16 +137,17 @@ class CollisionAvoidanceTracker:
         gamma_max = np.zeros(n)
         active = np.zeros(n, dtype=np.bool_)
         tracker_batch(
-            s, d, nb, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
+            s, d, nb, nbv, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
             float(cfg.w_max), self._lim, taus, CENTRES.index(self.centre), self.head_on_tol,
-            out, u_avd, gamma, gamma_max, active,
+            cone_cosine(self.head_on_cone_deg), ESCAPES.index(self.escape), out, u_avd, gamma, gamma_max, active,
         )
         self.last = {"u_star": u_star, "u_avd": u_avd, "gamma": gamma,
                      "gamma_max": gamma_max, "active": active}
         return out
 
-    def decode(self, obs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(speed, d, nb, mask)`` from observations ``(..., D)`` (flattened to ``n`` rows)."""
+    def decode(self, obs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(speed, d, nb, mask, nbv)`` from observations ``(..., D)`` (flattened to ``n``
+        rows); ``nbv`` are the neighbours' body-frame relative velocities."""
         cfg = self.config
         o = np.asarray(obs, dtype=np.float64)
         if o.shape[-1] != self.obs_dim:
@@ -137,7 +155,7 @@ class CollisionAvoidanceTracker:
         o = o.reshape(-1, self.obs_dim)
         P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
         slots = o[:, OWN_DIM:].reshape(o.shape[0], self.k, NEIGHBOR_DIM)
-        return o[:, 4] * V, o[:, 0:2] * P, slots[:, :, 0:2] * P, slots[:, :, 4] > 0.5
+        return o[:, 4] * V, o[:, 0:2] * P, slots[:, :, 0:2] * P, slots[:, :, 4] > 0.5, slots[:, :, 2:4] * V
 
     # ---------------------------------------------------------------------------- policy API
     def act_batch(self, obs) -> np.ndarray:
@@ -177,9 +195,15 @@ class CollisionAvoidanceTracker:
             order = np.argsort(dist, axis=-1, kind="stable")[..., :K]
             sel = np.take_along_axis(rel, order[..., None], axis=2)
             sd = np.take_along_axis(dist, order, axis=2)
-            nb = dyn.to_body(sel, np.broadcast_to(vel[:, :, None, :], sel.shape))
+            vb = np.broadcast_to(vel[:, :, None, :], sel.shape)
+            nb = dyn.to_body(sel, vb)
+            relv = vel[:, None, :, :] - vel[:, :, None, :]  # [e, i, j] = v_j - v_i
+            nbv = dyn.to_body(np.take_along_axis(relv, order[..., None], axis=2), vb)
             mask = sd <= cfg.sensing_range
             nb = np.where(mask[..., None], nb, 0.0)
+            nbv = np.where(mask[..., None], nbv, 0.0)
+        else:
+            nbv = nb
         u = self.command_body(s.reshape(-1), d.reshape(-1, 2), nb.reshape(E * N, K, 2),
-                              mask.reshape(E * N, K))
+                              mask.reshape(E * N, K), nbv.reshape(E * N, K, 2))
         return dyn.body_to_action(u, cfg).reshape(E, N, 2)

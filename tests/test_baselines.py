@@ -151,6 +151,86 @@ def test_head_on_both_turn_right():
     assert dyn.is_feasible(ua, v, CFG.horizon_dt, CFG).all()
 
 
+def _near_head_on(bearing_deg, dist=800.0):
+    """UAV 0 at the origin flying +x at 25 m/s; the intruder ``dist`` ahead at
+    ``bearing_deg`` (positive = to the left) flying straight at it (closing)."""
+    b = np.radians(bearing_deg)
+    y, v = np.zeros(2), np.array([25.0, 0.0])
+    other = dist * np.array([np.cos(b), np.sin(b)])
+    return y, v, other[None, :], (-25.0 * other / dist)[None, :]
+
+
+@pytest.mark.parametrize("bearing", [-5.0, -1.0, 1.0, 5.0])
+def test_head_on_cone_turns_right_and_is_off_by_default(bearing):
+    """Intruder a few degrees off the nose, closing: by default (NOTES reading) the escape
+    direction is almost straight back, so u_avd barely turns (and turns LEFT for an
+    intruder on the right); with a 10-degree cone it turns right at the lateral limit."""
+    y, v, others, ov = _near_head_on(bearing)
+    lat_lo, _ = dyn.lateral_limits(25.0, CFG.horizon_dt, CFG)
+    base, _ = avoidance_command(y, v, others, CFG, others_vel=ov)
+    np.testing.assert_array_equal(base, avoidance_command(y, v, others, CFG, others_vel=ov,
+                                                          head_on_cone_deg=0.0)[0])
+    assert abs(dyn.to_body(base, v)[1]) < 0.5 and np.sign(dyn.to_body(base, v)[1]) == -np.sign(bearing)
+    cone, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=10.0)
+    np.testing.assert_allclose(dyn.to_body(cone, v)[1], lat_lo, atol=1e-9)
+    assert dyn.is_feasible(cone, v, CFG.horizon_dt, CFG)
+    # outside the cone, or receding (the intruder ahead flies away): back to the default
+    far, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=0.5)
+    np.testing.assert_array_equal(far, base)
+    away, _ = avoidance_command(y, v, others, CFG, others_vel=-ov + 2 * v, head_on_cone_deg=10.0)
+    np.testing.assert_array_equal(away, base)
+    assert CollisionAvoidanceTracker(CFG).head_on_cone_deg == 0.0
+
+
+def test_head_on_cone_both_uavs_turn_right_in_closed_loop():
+    """Fig. 2 geometry (900 m apart) with the first UAV 2 m off the axis, so the exact
+    tie-break never fires: with the cone, both UAVs' first commands turn right (lat < 0)."""
+    cfg = UAVPursuitConfig(n_uavs=2)
+    core = UAVPursuitCore(cfg, num_envs=1, seed=0)
+    state = {"uav_pos": np.array([[-450.0, 2.0], [450.0, 0.0]]),
+             "uav_vel": np.array([[25.0, 0.0], [-25.0, 0.0]]), "target_pos": np.zeros(2)}
+    obs = core.reset(state=state)
+    tr = CollisionAvoidanceTracker(cfg, alpha=0.02, head_on_cone_deg=10.0)
+    ub = tr.command_body(*tr.decode(obs))
+    assert np.all(tr.last["u_avd"][:, 1] < -1.0) and np.all(ub[:, 1] < 0.0)
+    tr0 = CollisionAvoidanceTracker(cfg, alpha=0.02)
+    tr0.command_body(*tr0.decode(obs))
+    assert np.all(np.abs(tr0.last["u_avd"][:, 1]) < 0.1)  # default: almost pure braking
+
+
+def test_cpa_escape_pushes_away_from_predicted_miss():
+    """escape="cpa": the escape direction is the miss vector at closest approach. An
+    intruder ahead-left on a course that passes to our RIGHT makes us turn right (the
+    position escape would turn us right too little / left); a receding intruder gives
+    the position escape; no velocity information gives the position escape too."""
+    y, v = np.zeros(2), np.array([25.0, 0.0])
+    others = np.array([[600.0, 30.0]])
+    ov = np.array([[-25.0, -5.0]])  # crosses to our right before the closest approach
+    pos, _ = avoidance_command(y, v, others, CFG, others_vel=ov)
+    cpa, _ = avoidance_command(y, v, others, CFG, others_vel=ov, escape="cpa")
+    assert dyn.to_body(pos, v)[1] < 0 and dyn.to_body(cpa, v)[1] > 0
+    assert dyn.is_feasible(cpa, v, CFG.horizon_dt, CFG)
+    rec, _ = avoidance_command(y, v, others, CFG, others_vel=np.array([[30.0, 0.0]]), escape="cpa")
+    np.testing.assert_array_equal(rec, pos)
+    unk, _ = avoidance_command(y, v, others, CFG, escape="cpa")
+    np.testing.assert_array_equal(unk, pos)
+    # exact collision course: the turn-right tie-break
+    hit, _ = avoidance_command(y, v, np.array([[600.0, 0.0]]), CFG, others_vel=np.array([[-50.0, 0.0]]),
+                               escape="cpa")
+    assert dyn.to_body(hit, v)[1] < -1.0
+
+
+def test_box_centre_is_the_eq5_box_middle():
+    """centre="box": a lateral intruder gives the lateral boundary point (the ray from the
+    box middle ((ux_min+ux_max)/2, 0) is cast literally), feasible for every speed."""
+    for s in (20.0, 25.0, 32.0, 40.0):
+        v = np.array([s, 0.0])
+        ua, _ = avoidance_command(np.zeros(2), v, np.array([[0.0, 300.0]]), CFG, centre="box")
+        assert dyn.is_feasible(ua, v, CFG.horizon_dt, CFG)
+        lat_lo, _ = dyn.lateral_limits(s, CFG.horizon_dt, CFG)
+        np.testing.assert_allclose(ua[1], lat_lo, atol=1e-9)
+
+
 def test_avoidance_points_away_and_is_on_boundary():
     """Intruder on the left: u_avd turns right (and vice versa), and lies on the boundary."""
     y = np.zeros((2, 2))
@@ -240,7 +320,7 @@ def test_sampling_line_search_valid(case):
 
 
 @SETTINGS
-@given(encounters(), st.sampled_from(["exact", "sampling"]), st.sampled_from(["centroid", "origin", "velocity"]))
+@given(encounters(), st.sampled_from(["exact", "sampling"]), st.sampled_from(["centroid", "origin", "velocity", "box"]))
 def test_tracker_cost_bound_and_feasible(case, line_search, centre):
     """J_worst(u) <= (1 + alpha) J_worst(u*) and feasibility, whatever the variant."""
     cfg, y, v, z, others, alpha, _ = case
@@ -279,24 +359,29 @@ def test_alpha_zero_gives_u_star_exactly():
     cfg = UAVPursuitConfig(n_uavs=4, evader="random_heading")
     core = UAVPursuitCore(cfg, num_envs=8, seed=1)
     obs = core.reset()
+    variants = [{}, {"head_on_cone_deg": 20.0}, {"escape": "cpa"}, {"centre": "box", "escape": "cpa"},
+                {"centre": "velocity", "head_on_cone_deg": 45.0}]
     for ls in ("exact", "sampling"):
-        tr = CollisionAvoidanceTracker(cfg, alpha=0.0, line_search=ls, seed=0)
-        ub = tr.command_body(*tr.decode(obs))
-        assert tr.last["active"].any()
-        np.testing.assert_array_equal(ub, tr.last["u_star"])
+        for kw in variants:
+            tr = CollisionAvoidanceTracker(cfg, alpha=0.0, line_search=ls, seed=0, **kw)
+            ub = tr.command_body(*tr.decode(obs))
+            assert tr.last["active"].any()
+            np.testing.assert_array_equal(ub, tr.last["u_star"])
     us = worst_case_command(core.pos, core.vel, core.tpos[:, None, :], cfg)
     ug = dyn.to_global(ub.reshape(8, 4, 2), core.vel)
     np.testing.assert_allclose(ug, us, atol=1e-3)  # float32 observations vs true state
 
 
 # ----------------------------------------------------------------------------- tracker / env
-def test_decoding_matches_true_state_and_env_leaves_actions():
+@pytest.mark.parametrize("kw", [{}, {"escape": "cpa", "head_on_cone_deg": 20.0, "centre": "box"}])
+def test_decoding_matches_true_state_and_env_leaves_actions(kw):
     """act_batch on the core's (float32) observations == act_state on the true state, and
-    the env's projection leaves the tracker's actions (nearly) unchanged."""
+    the env's projection leaves the tracker's actions (nearly) unchanged (also with the
+    options that read the neighbours' relative velocities)."""
     cfg = UAVPursuitConfig(n_uavs=3, evader="random_heading", max_cycles=40)
     core = UAVPursuitCore(cfg, num_envs=16, seed=4)
     obs = core.reset()
-    tr = CollisionAvoidanceTracker(cfg)
+    tr = CollisionAvoidanceTracker(cfg, **kw)
     worst = 0.0
     active = 0
     for _ in range(cfg.max_cycles):
@@ -350,7 +435,8 @@ def test_act_skips_the_target_agent():
 
 
 def test_tracker_rejects_bad_arguments():
-    for kw in ({"solver": "x"}, {"line_search": "x"}, {"centre": "x"}, {"alpha": -1.0}, {"r_th": -1.0}):
+    for kw in ({"solver": "x"}, {"line_search": "x"}, {"centre": "x"}, {"alpha": -1.0}, {"r_th": -1.0},
+               {"escape": "x"}, {"head_on_cone_deg": -1.0}, {"head_on_cone_deg": 90.0}):
         with pytest.raises(ValueError):
             CollisionAvoidanceTracker(CFG, **kw)
     with pytest.raises(ValueError):

@@ -47,6 +47,29 @@ def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
     assert cfg["scenario"] == "head_on" and cfg["evader"] == "stationary_then_dash"
 
 
+def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
+    out = tmp_path / "h"
+    args = ["head-on", "--no-gif", "--alpha", "0.02", "--centre", "box", "--escape", "cpa",
+            "--head-on-cone", "10", "--set", "max_cycles=10", "--out", str(out)]
+    assert main(args) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert (cfg["centre"], cfg["escape"], cfg["head_on_cone_deg"]) == ("box", "cpa", 10.0)
+    # the options change the head-on result (default: the UAVs almost meet at t = 14 s)
+    base = tmp_path / "b"
+    assert main(["head-on", "--no-gif", "--alpha", "0.02", "--set", "max_cycles=10", "--out", str(base)]) == 0
+    got = json.loads((out / "head_on.json").read_text())[0]["closest_distance_m"]
+    ref = json.loads((base / "head_on.json").read_text())[0]["closest_distance_m"]
+    assert got > ref + 50
+    out = tmp_path / "s"
+    assert main(["sweep", "--runs", "2", "--alpha", "0,0.05", "--n-uavs", "2", "--workers", "1",
+                 "--head-on-cone", "20", "--set", "max_cycles=5", "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["head_on_cone_deg"] == 20.0
+    with pytest.raises(SystemExit):
+        main(["head-on", "--head-on-cone", "95", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit):
+        main(["sweep", "--centre", "nope", "--out", str(tmp_path / "x")])
+
+
 def test_sweep_runs_in_parallel_and_writes_figures(tmp_path):
     out = tmp_path / "s"
     args = ["sweep", "--runs", "2", "--alpha", "0,0.05", "--n-uavs", "2", "3", "--workers", "2",
