@@ -63,14 +63,15 @@ def test_tracking_cost_is_the_integral_of_squared_distance():
 
 def test_min_separation_sees_inside_the_step():
     """Head-on pass: the closest approach happens between step boundaries."""
-    cfg = UAVPursuitConfig(scenario="head_on", evader="stationary", separation_substeps=9, dt=2.0)
+    cfg = UAVPursuitConfig(scenario="head_on", evader="stationary", dt=2.0)
     core = UAVPursuitCore(cfg, num_envs=1)
     state = {"uav_pos": [[-520.0, 5.0], [520.0, -5.0]], "uav_vel": [[25.0, 0.0], [-25.0, 0.0]],
              "target_pos": [0.0, 0.0]}
     core.reset(state=state)
-    for _ in range(12):
+    for _ in range(14):
         core.step(np.zeros((1, 2, 2)))
-    assert core.metrics()["min_separation"][0] < 12.0  # true minimum is 10 m at t = 10.4 s
+    # true minimum: 10 m at t = 20.8 s, between two step boundaries and two substeps
+    np.testing.assert_allclose(core.metrics()["min_separation"][0], 10.0, rtol=1e-9)
     assert core.metrics()["collisions"][0] >= 1
 
 

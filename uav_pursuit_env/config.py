@@ -106,7 +106,8 @@ class UAVPursuitConfig:
 
     # --- metrics --------------------------------------------------------------------------
     separation_substeps: int = 4
-    """Minimum separation is also checked at this many instants inside each step."""
+    """The in-step minimum separation is bracketed by sampling this many instants inside
+    each step, then refined by Newton's method on the exact quartic (exact to rounding)."""
 
     # --- rendering ------------------------------------------------------------------------
     render_size: int = 400
