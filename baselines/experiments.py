@@ -108,6 +108,17 @@ def _scatter(rows, path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------ head-on
+def fine_separation(pos, vel, dt: float, per_step: int = 200):
+    """Separation of UAVs 0 and 1 on a fine time grid, from recorded (T, N, 2) positions
+    and velocities: within a step the motion is the ZOH parabola with ``u = dv / dt``."""
+    u = (vel[1:] - vel[:-1]) / dt
+    tau = np.linspace(0.0, dt, per_step, endpoint=False)[:, None, None, None]
+    p = pos[:-1] + vel[:-1] * tau + 0.5 * u * tau**2  # (per_step, T-1, N, 2)
+    d = np.linalg.norm(p[..., 1, :] - p[..., 0, :], axis=-1).T.reshape(-1)
+    t = (np.arange(len(pos) - 1)[:, None] * dt + tau[:, 0, 0, 0][None]).reshape(-1)
+    return t, d
+
+
 def head_on_config(**overrides) -> UAVPursuitConfig:
     """Fig. 2: 2 UAVs 1 km apart head-on at 25 m/s, target still at the centre, then +x."""
     base = {"n_uavs": 2, "scenario": "head_on", "evader": "stationary_then_dash"}
@@ -130,12 +141,13 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
     for ax, a in zip(axes[0], alphas):
         res = rollout(cfg, tracker_policy(cfg, a, r_th=r_th, **tracker_kw), [0], record=True)
         sep = np.linalg.norm(res.uav_pos[:, 0, 1] - res.uav_pos[:, 0, 0], axis=-1)
-        k = int(np.argmin(sep))
+        t_fine, sep_fine = fine_separation(res.uav_pos[:, 0], res.uav_vel[:, 0], cfg.dt)
+        k = int(np.argmin(sep_fine))
         row = {
             "alpha": a,
             "closest_distance_m": float(res.min_separation[0]),
-            "closest_sampled_distance_m": float(sep[k]),
-            "time_of_closest_s": k * cfg.dt,
+            "closest_sampled_distance_m": float(sep.min()),
+            "time_of_closest_s": float(t_fine[k]),
             "tracking_cost": float(res.tracking_cost[0]),
             "rms_distance": float(res.rms_distance[0]),
             "collisions": int(res.collisions[0]),
@@ -143,7 +155,8 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
         results.append(row)
         plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], None, ax=ax,
                           title=f"α = {a}: closest distance {row['closest_distance_m']:.0f} m")
-        ax.plot(*res.uav_pos[k, 0].T, "k:", lw=1)
+        j = min(int(round(t_fine[k] / cfg.dt)), len(res.uav_pos) - 1)
+        ax.plot(*res.uav_pos[j, 0].T, "k:", lw=1)
         write_csv(out / f"trajectory_alpha{a}.csv", [
             {"t": t * cfg.dt, "uav0_x": p[0, 0], "uav0_y": p[0, 1], "uav1_x": p[1, 0], "uav1_y": p[1, 1],
              "target_x": z[0], "target_y": z[1], "separation": d}
