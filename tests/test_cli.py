@@ -41,7 +41,9 @@ def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
     assert main(["head-on", "--set", "max_cycles=8", "--every", "2", "--out", str(out)]) == 0
     rows = json.loads((out / "head_on.json").read_text())
     assert [r["alpha"] for r in rows] == [0.0, 0.02]
-    assert all(r["closest_distance_m"] > 0 for r in rows)
+    # with alpha = 0 the symmetric UAVs fly through each other (0 m); the metric is exact
+    assert rows[0]["closest_distance_m"] < 1.0 and rows[0]["collisions"] > 0
+    assert all(0 <= r["time_of_closest_s"] <= 16 for r in rows)
     assert (out / "head_on.png").exists() and (out / "head_on_alpha0.02.gif").exists()
     cfg = json.loads((out / "config.json").read_text())["env"]
     assert cfg["scenario"] == "head_on" and cfg["evader"] == "stationary_then_dash"
