@@ -6,8 +6,11 @@ import argparse
 
 
 def _train(args: argparse.Namespace) -> int:
+    import sys
+
     from .train import run
 
+    args._argv = ("uav-pursuit train", sys.argv[2:])
     run(args)
     return 0
 

@@ -292,11 +292,13 @@ def plot_scatter(rows, path: Path, title: str) -> None:
         for r, x, y in zip(tr, xs, ys):
             ax.annotate(f"a={r['alpha']:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     markers = "s^Dv<>P*X"
+    colours = ["tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink"]
     for k, r in enumerate(r for r in rows if r["kind"] == "learned"):
         ax.plot(
             r["min_separation_mean"],
             r["tracking_cost_mean"],
             markers[k % len(markers)],
+            color=colours[k % len(colours)],
             ms=9,
             label=f"{r['policy']}" + (f" ({r['collisions']} coll.)" if r["collisions"] else ""),
         )

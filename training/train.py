@@ -289,11 +289,7 @@ def run(args: argparse.Namespace) -> Path:
             "env": env_cfg.to_dict(),
             "hyperparams": hp,
             "seed": seed,
-            "command": " ".join(shlex.quote(a) for a in ["uav-pursuit", "train", *sys.argv[2:]])
-            if Path(sys.argv[0]).name == "uav-pursuit"
-            else " ".join(
-                shlex.quote(a) for a in ["python", "-m", "training.train", *sys.argv[1:]]
-            ),
+            "command": _command(args),
             "versions": _versions(),
         }
         ck = None
@@ -383,6 +379,7 @@ def run(args: argparse.Namespace) -> Path:
         "wall_time_s": round(wall, 2),
         "agent_steps_per_s": round((model.num_timesteps - start_steps) / max(wall, 1e-9), 1),
         "resumed": ck is not None,
+        "command": _command(args),
         "interrupted": interrupted,
     }
     info["segments"].append(seg)
@@ -397,6 +394,12 @@ def run(args: argparse.Namespace) -> Path:
     if interrupted:
         raise SystemExit(130)
     return run_dir
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line that started this segment (set by ``main`` and ``training.cli``)."""
+    prog, argv = getattr(args, "_argv", ("python -m training.train", sys.argv[1:]))
+    return " ".join([prog, *(shlex.quote(str(a)) for a in argv)])
 
 
 def _versions() -> dict[str, str]:
@@ -417,7 +420,9 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m training.train", description=__doc__.split("\n\n")[0]
     )
     add_train_args(p)
-    run(p.parse_args(argv))
+    args = p.parse_args(argv)
+    args._argv = ("python -m training.train", list(sys.argv[1:] if argv is None else argv))
+    run(args)
     return 0
 
 
