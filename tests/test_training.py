@@ -191,3 +191,21 @@ def test_compare_end_to_end_on_a_tiny_suite(tiny_run, tmp_path):
     assert "run" in md and "tracking cost" in md
     learned = [r for r in rows if r["kind"] == "learned"][0]
     assert learned["episodes"] == 3 and np.isfinite(learned["tracking_cost_mean"])
+
+
+def test_demo_runs_on_the_shipped_models(tmp_path, capsys):
+    import argparse
+
+    from training.compare import add_compare_args
+    from training.compare import run as compare_run
+    from training.policy import PRETRAINED
+
+    if not (PRETRAINED / "ppo_2uav_worst_case" / "model.zip").exists():
+        pytest.skip("no shipped 2-UAV model")
+    p = argparse.ArgumentParser()
+    add_compare_args(p)
+    args = p.parse_args(["--demo", "--episodes", "4", "--no-gif", "--out", str(tmp_path)])
+    rows = compare_run(args)
+    assert {r["suite"] for r in rows} == {"random_2uav", "head_on", "random_5uav"}
+    assert any(r["policy"] == "ppo_2uav_worst_case" for r in rows)
+    assert (tmp_path / "summary.md").exists() and "tracker a=0.02" in capsys.readouterr().out

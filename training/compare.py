@@ -358,4 +358,8 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
+    if args.demo:
+        parts = [(out / "results.md").read_text() for _, out in jobs]
+        (out_root / "summary.md").write_text("\n".join(parts))
+        print(f"wrote {out_root}/summary.md")
     return all_rows
