@@ -261,7 +261,7 @@ def _sweep_plot(rows, path: Path, n: int) -> None:
     ax.set_title(f"{n} UAVs, {rows[0]['runs'] if rows else 0} runs per α (paper Fig. {'5' if n == 2 else '4'})")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="best")
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="center right", framealpha=0.9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
