@@ -11,7 +11,7 @@ env config for the same number of agent-steps, with the same number of sub-envs
 The timed span is env construction plus ``PPO(...)`` plus ``learn()``. Prints and writes
 JSON (``--out``) with every repeat, the medians in agent-steps/s and their ratio.
 
-    python benchmarks/bench_train.py --repeats 3 --steps 100000 --out results/bench_train.json
+    python benchmarks/bench_train.py --repeats 5 --steps 200000 --out results/bench_train.json
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def supersuit(cfg, num_envs: int, steps: int, seed: int) -> float:
     t0 = time.perf_counter()
     venv = ss.pettingzoo_env_to_vec_env_v1(parallel_env(cfg))
     venv = ss.concat_vec_envs_v1(venv, num_envs, num_cpus=0, base_class="stable_baselines3")
-    model = _ppo(venv, seed)
+    model = _ppo(venv, None)  # SuperSuit's ConcatVecEnv has no seed()
     model.learn(total_timesteps=steps)
     dt = time.perf_counter() - t0
     venv.close()
@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-uavs", type=int, default=2)
     p.add_argument("--num-envs", type=int, default=16,
                    help="scenario copies (sub-envs = num_envs * n_uavs)")
-    p.add_argument("--steps", type=int, default=100_000, help="agent-steps per run")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--steps", type=int, default=200_000, help="agent-steps per run")
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", type=Path, default=Path("results/bench_train.json"))
     args = p.parse_args(argv)
 
@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = UAVPursuitConfig(n_uavs=args.n_uavs)
     # warm-up: numba compilation and torch initialisation are not part of the measurement
-    native(cfg, 2, 1024, 0)
-    supersuit(cfg, 2, 1024, 0)
+    native(cfg, 4, 1024, 0)
+    supersuit(cfg, 4, 1024, 0)
     runs: dict[str, list[float]] = {"native": [], "supersuit": []}
     for r in range(args.repeats):  # interleaved, so a load change hits both routes alike
         for name, fn in (("native", native), ("supersuit", supersuit)):
