@@ -51,12 +51,23 @@ def _speeds(v):
 
 
 @SETTINGS
-@given(cfg=configs(), seed=st.integers(0, 2**31 - 1), scale=st.floats(0.0, 100.0))
-def test_constraints_hold_for_arbitrary_actions(cfg, seed, scale):
-    """Whatever the actions (far outside [-1, 1] too), after every step the speed is in
-    [v_min, v_max] and the applied acceleration satisfied eqs. 5 and 7 at the start."""
+@given(cfg=configs(), seed=st.integers(0, 2**31 - 1), scale=st.floats(0.0, 100.0), explicit=st.booleans())
+def test_constraints_hold_for_arbitrary_actions(cfg, seed, scale, explicit):
+    """Whatever the actions (far outside [-1, 1] too) and the initial state, after every
+    step the speed is in [v_min, v_max] and the applied acceleration satisfied eqs. 5 and 7
+    at the start of the step."""
     rng = np.random.default_rng(seed)
     core = UAVPursuitCore(cfg, num_envs=3, seed=seed)
+    if explicit:  # arbitrary positions, headings and speeds anywhere in the band (edges too)
+        n = cfg.n_uavs
+        speed = rng.choice([cfg.v_min, cfg.v_max, 0.5 * (cfg.v_min + cfg.v_max)], (3, n))
+        speed = np.where(rng.random((3, n)) < 0.5, rng.uniform(cfg.v_min, cfg.v_max, (3, n)), speed)
+        phi = rng.uniform(0, 2 * np.pi, (3, n))
+        core.reset(state={
+            "uav_pos": rng.uniform(-5e3, 5e3, (3, n, 2)),
+            "uav_vel": speed[..., None] * np.stack((np.cos(phi), np.sin(phi)), -1),
+            "target_pos": rng.uniform(-5e3, 5e3, (3, 2)),
+        })
     tol = dyn.SPEED_RTOL * cfg.v_max
     for _ in range(15):
         v0 = core.vel.copy()
