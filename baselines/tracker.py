@@ -37,7 +37,7 @@ from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
 from uav_pursuit_env.core import NEIGHBOR_DIM, OWN_DIM, obs_dim
 
-from .avoidance import CENTRES, ESCAPES, LINE_SEARCHES, _check, cone_cosine, draw_taus, tracker_batch
+from .avoidance import CENTRES, ESCAPES, _check, cone_cosine, draw_taus, tracker_batch
 from .solvers import SOLVERS, exact_body, sampling_body
 
 
@@ -82,10 +82,6 @@ class CollisionAvoidanceTracker:
         self.config = cfg = config if config is not None else UAVPursuitConfig()
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        if line_search not in LINE_SEARCHES:
-            raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
-        if centre not in CENTRES:
-            raise ValueError(f"centre must be one of {CENTRES}, got {centre!r}")
         _check(line_search, centre, escape, float(head_on_cone_deg))
         if not (alpha >= 0.0 and np.isfinite(alpha)):
             raise ValueError(f"alpha must be finite and >= 0, got {alpha!r}")
