@@ -372,20 +372,15 @@ class UAVPursuitCore:
         self.clip[m] = 0.0
         self.clip_total[m] = 0.0
         self.accel[m] = 0.0
+        self._update_dist()
         if self.N > 1:
-            d = self._pair_dist_now(m)
-            self.min_sep[m] = d.min(axis=-1)
+            i, j = self._iu
+            self.min_sep[m] = self._dist[m][:, i, j].min(axis=-1)
         else:
             self.min_sep[m] = np.inf
-        self._update_dist()
         return self.observe()
 
     # ---------------------------------------------------------------------------- helpers
-    def _pair_dist_now(self, m) -> np.ndarray:
-        i, j = self._iu
-        dp = self.pos[m][:, j] - self.pos[m][:, i]
-        return np.sqrt((dp * dp).sum(-1))
-
     def _update_dist(self) -> None:
         """Refresh the (E, N, N) pairwise distance matrix (diagonal = inf)."""
         if self.N == 1:
