@@ -1,0 +1,130 @@
+"""Pinned episode digests: refactors must not change behaviour.
+
+Each case runs a whole seeded episode (seeded random actions, or the scripted tracker) and
+hashes every observation, reward, termination/truncation flag and the final metrics. The
+hex digests below were taken before the architecture refactor (issue 8). A change that
+alters physics, observations, rewards, seeding or metrics changes a digest; if that change
+is intended, say so in the commit and re-pin the affected cases with ``--print-digests``:
+
+    python tests/test_digests.py       # prints the current digests
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+import uav_pursuit_env as U
+from uav_pursuit_env.core import UAVPursuitCore
+
+
+def _h(parts) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        a = np.ascontiguousarray(p)
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+ENV_CASES = {
+    "default": {},
+    "n5_random_heading": {"n_uavs": 5, "evader": "random_heading"},
+    "ring_agent": {"n_uavs": 3, "scenario": "ring", "evader": "agent"},
+    "head_on_dash": {"scenario": "head_on", "evader": "stationary_then_dash"},
+    "stationary_sensing": {"n_uavs": 4, "evader": "stationary", "sensing_range": 150.0, "k_neighbors": 2},
+    "terminate": {"n_uavs": 5, "terminate_on_collision": True, "collision_distance": 150.0},
+}
+
+
+def env_digest(kw: dict, seed: int = 3, steps: int = 60) -> str:
+    env = U.parallel_env(**kw, max_cycles=steps)
+    rng = np.random.default_rng(seed + 1000)
+    obs, infos = env.reset(seed=seed)
+    parts = [obs[a] for a in env.possible_agents]
+    while env.agents:
+        acts = {a: rng.uniform(-1.3, 1.3, 2) for a in env.agents}
+        obs, rew, term, trunc, infos = env.step(acts)
+        for a in env.possible_agents:
+            parts += [obs[a], np.float64(rew[a]), np.bool_(term[a]), np.bool_(trunc[a])]
+        parts.append(env.state())
+    m = env.core.metrics()
+    parts += [m[k] for k in sorted(m)]
+    return _h(parts)
+
+
+def core_digest(kw: dict, num_envs: int = 3, seed: int = 5, steps: int = 40) -> str:
+    cfg = U.UAVPursuitConfig(**kw)
+    core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+    rng = np.random.default_rng(seed + 7)
+    parts = [core.reset()]
+    for _ in range(steps):
+        ta = rng.uniform(-1, 1, (num_envs, 2)) if cfg.agent_target else None
+        r = core.step(rng.uniform(-1, 1, (num_envs, cfg.n_uavs, 2)), ta)
+        parts += [r.obs, r.rewards, r.terminated, r.truncated, r.target_reward]
+    m = core.metrics()
+    return _h([*parts, *(m[k] for k in sorted(m))])
+
+
+def tracker_digest(kw: dict, alpha: float, seeds=(0, 1, 2, 3), **tracker_kw) -> str:
+    from baselines import CollisionAvoidanceTracker
+    from uav_pursuit_env.rollout import rollout
+
+    cfg = U.UAVPursuitConfig(**kw)
+    res = rollout(cfg, CollisionAvoidanceTracker(cfg, alpha=alpha, seed=0, **tracker_kw).act_batch, list(seeds),
+                  record=True)
+    return _h([res.tracking_cost, res.rms_distance, res.min_separation, res.collisions, res.returns,
+               res.uav_pos, res.uav_vel, res.target_pos])
+
+
+CORE_CASES = {
+    "core_worst_n4": {"n_uavs": 4},
+    "core_random_heading_n3": {"n_uavs": 3, "evader": "random_heading"},
+    "core_agent_ring": {"n_uavs": 2, "scenario": "ring", "evader": "agent"},
+}
+
+TRACKER_CASES = {
+    "tracker_n2_worst": ({"n_uavs": 2, "max_cycles": 50}, 0.02, {}),
+    "tracker_n5_random_heading": ({"n_uavs": 5, "evader": "random_heading", "max_cycles": 50}, 0.02, {}),
+    "tracker_head_on_box_cpa": ({"scenario": "head_on", "evader": "stationary_then_dash"}, 0.02,
+                                {"centre": "box", "escape": "cpa"}),
+    "tracker_sampling": ({"n_uavs": 3, "max_cycles": 20}, 0.05, {"solver": "sampling", "line_search": "sampling"}),
+}
+
+PINNED = {
+    "default": "d0d2612cb2133523",
+    "n5_random_heading": "db7dd6a81bf6cb80",
+    "ring_agent": "0fbf7d0165bcc28a",
+    "head_on_dash": "87749119043ae434",
+    "stationary_sensing": "43a1a28a09e64ad5",
+    "terminate": "13bee8495d4a23ca",
+    "core_worst_n4": "79444d0ea6f46a03",
+    "core_random_heading_n3": "d0e5eb1654783511",
+    "core_agent_ring": "d648cd33a3cb3966",
+    "tracker_n2_worst": "e6ef7585ebbbcffa",
+    "tracker_n5_random_heading": "efce4639108a40bc",
+    "tracker_head_on_box_cpa": "c20026fff47d78b9",
+    "tracker_sampling": "e23ec92b36920c41",
+}
+
+
+def compute(name: str) -> str:
+    if name in ENV_CASES:
+        return env_digest(ENV_CASES[name])
+    if name in CORE_CASES:
+        return core_digest(CORE_CASES[name])
+    kw, alpha, tkw = TRACKER_CASES[name]
+    return tracker_digest(kw, alpha, **tkw)
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_pinned_episode_digest(name):
+    assert compute(name) == PINNED[name], f"{name}: behaviour changed (see the module docstring)"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for n in PINNED:
+        print(f'    "{n}": "{compute(n)}",')
