@@ -28,7 +28,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
-	$(BIN)/ruff check uav_pursuit_env baselines training tests benchmarks
+	$(BIN)/ruff check uav_pursuit_env uav_pursuit_cli baselines training tests benchmarks
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py

@@ -18,24 +18,24 @@ The optimality gap ``J_worst(u)/J_worst(u_bf) - 1`` of each solver against the d
 brute force (:func:`baselines.brute_force_command`) is reported as median and worst over
 ``--n-gap`` states (negative: better than the brute-force grid).
 
-Usage: ``python benchmarks/bench_baseline.py [--out results/bench_baseline.json]``
+Usage: ``python benchmarks/bench_baseline.py [--out results/bench_baseline.json]`` (or
+``uav-pursuit bench baseline [ARGS]``)
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import CollisionAvoidanceTracker, brute_force_command, worst_case_command  # noqa: E402
+from benchmarks.common import machine, write_result  # noqa: E402
 from uav_pursuit_env.config import UAVPursuitConfig  # noqa: E402
 from uav_pursuit_env.core import UAVPursuitCore  # noqa: E402
 from uav_pursuit_env.tracking import worst_case_cost  # noqa: E402
@@ -74,8 +74,8 @@ def gap(u, ub, y, v, z, cfg):
     return {"median": float(np.median(g)), "worst": float(np.max(g)), "best": float(np.min(g))}
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-states", type=int, default=4096)
     ap.add_argument("--n-sampling", type=int, default=256)
     ap.add_argument("--n-single", type=int, default=256, help="states for one-at-a-time sampling")
@@ -131,8 +131,7 @@ def main(argv=None) -> int:
         "repeats": args.repeats,
         "seed": args.seed,
         "targets": {"exact_decisions_per_s": 2e5, "exact_over_sampling": 100.0},
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "cpu_count": os.cpu_count()},
+        "machine": machine(),
         "config": cfg.to_dict(),
     }
     print(f"{'what':<12} {'states':>7} {'decisions/s':>14} {'us/decision':>12}")
@@ -144,9 +143,7 @@ def main(argv=None) -> int:
     print(f"avoidance active in {100 * active:.0f}% of the act_batch decisions")
     for k, g in gaps.items():
         print(f"gap vs brute force ({ng} states), {k:<8}: median {g['median']:.2e}, worst {g['worst']:.2e}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

@@ -1,6 +1,7 @@
 """Environment throughput, measured in one run against mpe2's simple_tag as the reference.
 
     python benchmarks/bench_env.py [--repeats 5] [--out results/bench_env.json]
+    uav-pursuit bench env [--repeats 5]          # the same, in-process
 
 Measures (median of ``--repeats`` timed repeats, each after a warm-up):
 
@@ -11,7 +12,8 @@ Measures (median of ``--repeats`` timed repeats, each after a warm-up):
 * the batched core with 1024 envs × 5 UAVs, in agent-steps/s, on one core.
 
 Ratios are against mpe2 measured in the same run. Set ``NUMBA_NUM_THREADS=1`` and
-``OMP_NUM_THREADS=1`` (done below) so the batched core uses one core.
+``OMP_NUM_THREADS=1`` (done below for a script or ``python -m`` run; an in-process run
+inherits the calling process' settings) so the batched core uses one core.
 """
 
 from __future__ import annotations
@@ -22,13 +24,17 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+
+if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import machine, write_result  # noqa: E402
 
 
 def _parallel_loop(env, n_steps: int, seed: int = 0) -> float:
@@ -79,8 +85,8 @@ def bench_core(n_steps: int, num_envs: int = 1024, n_uavs: int = 5) -> float:
     return n_steps * num_envs * n_uavs / (time.perf_counter() - t0)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=3000, help="parallel-env steps per repeat")
     ap.add_argument("--core-steps", type=int, default=300, help="batched core steps per repeat")
@@ -108,18 +114,15 @@ def main(argv=None) -> int:
         "ratio_core_agent_steps_vs_mpe2_agent_steps": med(core) / (6 * med(mpe)),
         "repeats": args.repeats,
         "raw": {"uav": uav, "mpe2": mpe, "core": core},
-        "machine": platform.processor() or platform.machine(),
-        "cores": os.cpu_count(),
+        "machine": machine(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'measure':46s} {'median':>14s}")
     print(f"{'uav_pursuit ParallelEnv.step (2 UAVs, worst case)':46s} {med(uav):>11,.0f} env-steps/s")
     print(f"{'mpe2 ' + name + ' (5 adv + 1 good)':46s} {med(mpe):>11,.0f} env-steps/s")
     print(f"{'uav_pursuit batched core 1024 x 5':46s} {med(core):>11,.0f} agent-steps/s")
     print(f"ratio ParallelEnv / mpe2: {result['ratio_parallel_vs_mpe2']:.1f}x  (target >= 10x)")
     print(f"batched core: {med(core) / 1e6:.2f} M agent-steps/s  (target >= 10 M)")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

@@ -12,16 +12,22 @@ The timed span is env construction plus ``PPO(...)`` plus ``learn()``. Prints an
 JSON (``--out``) with every repeat, the medians in agent-steps/s and their ratio.
 
     python benchmarks/bench_train.py --repeats 5 --steps 200000 --out results/bench_train.json
+    uav-pursuit bench train --repeats 5          # the same, in-process
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
+import sys
 import time
 from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import machine, write_result  # noqa: E402
 
 
 def _ppo(venv, seed: int):
@@ -58,8 +64,8 @@ def supersuit(cfg, num_envs: int, steps: int, seed: int) -> float:
     return model.num_timesteps / dt
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     p.add_argument("--n-uavs", type=int, default=2)
     p.add_argument("--num-envs", type=int, default=16,
                    help="scenario copies (sub-envs = num_envs * n_uavs)")
@@ -95,13 +101,11 @@ def main(argv: list[str] | None = None) -> int:
         "runs": runs,
         "median_agent_steps_per_s": med,
         "ratio_native_over_supersuit": round(med["native"] / med["supersuit"], 2),
-        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count()},
+        "machine": machine(),
     }
     keys = ("median_agent_steps_per_s", "ratio_native_over_supersuit")
     print(json.dumps({k: out[k] for k in keys}, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, out)
     return 0
 
 

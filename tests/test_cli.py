@@ -1,14 +1,19 @@
-"""Every env and baseline CLI command runs end to end on a tiny budget."""
+"""Every env and baseline CLI command runs end to end on a tiny budget; the command line
+sits on top of the packages (nothing below imports it) and reports bad input in one line."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from uav_pursuit_env.cli import main
+from uav_pursuit_cli.main import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_render_writes_gif_plot_and_metrics(tmp_path):
@@ -66,7 +71,7 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
     assert main(["sweep", "--runs", "2", "--alpha", "0,0.05", "--n-uavs", "2", "--workers", "1",
                  "--head-on-cone", "20", "--set", "max_cycles=5", "--out", str(out)]) == 0
     assert json.loads((out / "config.json").read_text())["head_on_cone_deg"] == 20.0
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit):  # argparse's usage error (exit status 2)
         main(["head-on", "--head-on-cone", "95", "--out", str(tmp_path / "x")])
     with pytest.raises(SystemExit):
         main(["sweep", "--centre", "nope", "--out", str(tmp_path / "x")])
@@ -82,17 +87,93 @@ def test_sweep_runs_in_parallel_and_writes_figures(tmp_path):
     assert (out / "sweep_2uav.png").exists() and (out / "sweep_3uav.png").exists()
 
 
-def test_bad_cli_input_gives_clear_errors(tmp_path):
-    with pytest.raises(SystemExit, match="unknown config keys"):
-        main(["evaluate", "--set", "nope=1", "--out", str(tmp_path)])
-    with pytest.raises(SystemExit, match="v_min"):
-        main(["evaluate", "--set", "v_min=99", "--out", str(tmp_path)])
-    with pytest.raises(SystemExit, match="not found"):
-        main(["render", "--config", str(tmp_path / "missing.json"), "--out", str(tmp_path)])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "--set", "nope=1"], "unknown config keys"),
+        (["evaluate", "--set", "v_min=99"], "v_min"),
+        (["evaluate", "--set", "n_uavs"], "--set expects KEY=VALUE"),
+        (["render", "--config", "missing.json"], "config file not found"),
+        (["render", "--config", "bad.json"], "not valid JSON"),
+        (["compare", "--suite", "no_such_suite"], "unknown suite"),
+        (["train", "--resume", "no_such_run"], "does not exist"),
+    ],
+)
+def test_bad_cli_input_is_one_line_and_exit_status_2(tmp_path, capsys, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main([*argv, "--out", str(tmp_path / "out")] if argv[0] != "train" else argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # bad input changes nothing
 
 
-def test_console_script_help():
-    r = subprocess.run([sys.executable, "-m", "uav_pursuit_env.cli", "--help"], capture_output=True, text=True)
-    assert r.returncode == 0
-    for cmd in ("render", "bench", "evaluate", "head-on", "sweep"):
+def test_library_raises_project_errors_not_system_exit(tmp_path):
+    import argparse
+
+    from uav_pursuit_env.cli_args import add_env_args, env_config_from_args
+    from uav_pursuit_env.errors import ConfigError, InputError
+
+    p = argparse.ArgumentParser()
+    add_env_args(p)
+    with pytest.raises(ConfigError, match="unknown config keys"):
+        env_config_from_args(p.parse_args(["--set", "nope=1"]))
+    with pytest.raises(InputError, match="not found"):
+        env_config_from_args(p.parse_args(["--config", str(tmp_path / "missing.json")]))
+    # defaults < --config < --set < forced, all explicit
+    (tmp_path / "c.json").write_text(json.dumps({"n_uavs": 3, "max_cycles": 7}))
+    args = p.parse_args(["--config", str(tmp_path / "c.json"), "--set", "max_cycles=9"])
+    cfg = env_config_from_args(args, defaults={"n_uavs": 4, "dt": 1.0}, forced={"n_uavs": 5})
+    assert (cfg.n_uavs, cfg.max_cycles, cfg.dt) == (5, 9, 1.0)
+
+
+def _run_module(args, cwd, **env):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), **env}
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd, env=env)
+
+
+def test_console_script_help(tmp_path):
+    r = _run_module(["-m", "uav_pursuit_cli", "--help"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    for cmd in ("render", "bench", "evaluate", "head-on", "sweep", "train", "compare"):
         assert cmd in r.stdout
+    # the deprecated location still works
+    r = _run_module(["-m", "uav_pursuit_env.cli", "--help"], tmp_path)
+    assert r.returncode == 0 and "evaluate" in r.stdout
+
+
+def test_bench_runs_from_the_installed_packages_not_the_checkout(tmp_path):
+    """``bench`` imports the ``benchmarks`` package; from a folder that is not the checkout
+    (cwd elsewhere, the packages only on the path) it still finds and runs the scripts."""
+    for name, flag in (("env", "--core-steps"), ("baseline", "--n-gap"), ("train", "--num-envs")):
+        r = _run_module(["-m", "uav_pursuit_cli", "bench", name, "--", "--help"], tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert f"uav-pursuit bench {name}" in r.stdout and flag in r.stdout
+
+
+def test_bench_env_runs_in_process(tmp_path):
+    out = tmp_path / "bench.json"
+    args = ["bench", "env", "--repeats", "1", "--steps", "20", "--core-steps", "2", "--out", str(out)]
+    assert main(args) == 0
+    res = json.loads(out.read_text())
+    assert res["uav_parallel_env_steps_per_s"] > 0 and res["core_1024x5_agent_steps_per_s"] > 0
+    assert res["machine"]["cpu_count"] == os.cpu_count()
+
+
+def test_bench_script_still_runs_from_a_checkout(tmp_path):
+    r = _run_module([str(ROOT / "benchmarks" / "bench_env.py"), "--help"], tmp_path, PYTHONPATH="")
+    assert r.returncode == 0, r.stderr
+    assert "--core-steps" in r.stdout
+
+
+def test_env_package_does_not_import_the_layers_above():
+    code = (
+        "import sys, uav_pursuit_env, uav_pursuit_env.cli_args, uav_pursuit_env.rollout\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('baselines', 'training', 'benchmarks', 'uav_pursuit_cli'))\n"
+        "print(bad)\n"
+    )
+    r = _run_module(["-c", code], ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

@@ -14,6 +14,7 @@ torch.set_num_threads(1)
 
 from training import hyperparams as H  # noqa: E402
 from training.train import latest_checkpoint, main  # noqa: E402
+from uav_pursuit_env.errors import ConfigError, InputError  # noqa: E402
 
 TINY = """
 algo: ppo
@@ -47,6 +48,7 @@ def test_train_writes_the_run_folder(tiny_run):
         assert (tiny_run / f).exists(), f
     cfg = yaml.safe_load((tiny_run / "config.yaml").read_text())
     assert cfg["seed"] == 3 and cfg["env"]["max_cycles"] == 20 and cfg["env"]["n_uavs"] == 2
+    assert cfg["command"].startswith("python -m training.train --hyperparams ") and "--seed 3" in cfg["command"]
     assert cfg["hyperparams"]["policy_kwargs"] == {"net_arch": [16, 16], "activation_fn": "relu"}
     steps, ck = latest_checkpoint(tiny_run)
     assert steps >= 512 and ck.exists()
@@ -83,26 +85,112 @@ def test_resume_continues_the_step_count(tiny_run, tmp_path):
     assert latest_checkpoint(run)[0] == seg["end_steps"]
 
 
-def test_resume_missing_or_corrupt_checkpoint_is_a_clear_error(tiny_run, tmp_path):
+def _run(argv):
+    """``training.train.run`` on parsed flags (raises, where ``main`` reports)."""
+    import argparse
+
+    from training.train import add_train_args, run
+
+    p = argparse.ArgumentParser()
+    add_train_args(p)
+    return run(p.parse_args(argv), command="test")
+
+
+def _snapshot(folder: Path) -> dict:
+    return {f: f.stat().st_mtime_ns for f in folder.rglob("*") if f.is_file()}
+
+
+def test_resume_missing_or_corrupt_checkpoint_is_a_clear_error(tiny_run, tmp_path, capsys):
     import shutil
 
-    with pytest.raises(SystemExit, match="does not exist"):
-        main(["--resume", str(tmp_path / "nope")])
+    with pytest.raises(InputError, match="does not exist"):
+        _run(["--resume", str(tmp_path / "nope")])
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
     shutil.rmtree(run / "checkpoints")
-    with pytest.raises(SystemExit, match="no checkpoint"):
-        main(["--resume", str(run)])
+    with pytest.raises(InputError, match="no checkpoint"):
+        _run(["--resume", str(run)])
     shutil.copytree(tiny_run / "checkpoints", run / "checkpoints")
-    _, ck = latest_checkpoint(run)
+    steps, ck = latest_checkpoint(run)
+    ck.with_name(f"vecnormalize_{steps:012d}.pkl").rename(tmp_path / "vn.pkl")
+    with pytest.raises(InputError, match="VecNormalize stats .* missing"):
+        _run(["--resume", str(run)])
+    (tmp_path / "vn.pkl").rename(ck.with_name(f"vecnormalize_{steps:012d}.pkl"))
     ck.write_bytes(b"not a zip file")
-    with pytest.raises(SystemExit, match="corrupt"):
-        main(["--resume", str(run)])
+    before = _snapshot(run)
+    with pytest.raises(InputError, match="corrupt"):
+        _run(["--resume", str(run), "--total-timesteps", "4096"])
+    assert _snapshot(run) == before  # nothing written, not even config.yaml
+    # the command reports it in one line, exit status 2
+    capsys.readouterr()
+    assert main(["--resume", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot resume: checkpoint") and err.count("\n") == 1
 
 
-def test_new_run_refuses_to_overwrite(tiny_run):
-    with pytest.raises(SystemExit, match="already holds a run"):
-        main(["--out", str(tiny_run), "--total-timesteps", "64"])
+def test_new_run_refuses_to_overwrite_or_bad_hyperparameters(tiny_run, tmp_path):
+    with pytest.raises(InputError, match="already holds a run"):
+        _run(["--out", str(tiny_run), "--total-timesteps", "64"])
+    (tmp_path / "bad.yaml").write_text("n_stepz: 3\n")
+    with pytest.raises(ConfigError, match="unknown PPO hyperparameter"):
+        _run(["--hyperparams", str(tmp_path / "bad.yaml"), "--out", str(tmp_path / "r")])
+    with pytest.raises(ConfigError, match="needs a target policy"):
+        _run(["--evader", "agent", "--out", str(tmp_path / "r")])
+    (tmp_path / "zero.yaml").write_text("n_envs: 0\n")
+    with pytest.raises(ConfigError, match="n_envs must be >= 1"):
+        _run(["--hyperparams", str(tmp_path / "zero.yaml"), "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()  # checked before anything is written
+
+
+def test_interrupt_saves_a_checkpoint_and_exits_130(tmp_path, monkeypatch, capsys):
+    """Ctrl-C during learning: a checkpoint at the step reached, the segment recorded as
+    interrupted, no final model, exit status 130; ``--resume`` continues from there."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import ConvertCallback
+
+    calls = {"n": 0}
+    learn = PPO.learn
+
+    def interrupted_learn(self, *a, callback=None, **kw):
+        def stop(locals_, globals_):
+            calls["n"] += 1
+            if calls["n"] == 100:
+                raise KeyboardInterrupt
+            return True
+
+        return learn(self, *a, callback=[*callback, ConvertCallback(stop)], **kw)
+
+    monkeypatch.setattr(PPO, "learn", interrupted_learn)
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    run = tmp_path / "run"
+    argv = ["--hyperparams", str(tmp_path / "tiny.yaml"), "--out", str(run), "--no-progress"]
+    assert main(argv) == 130
+    assert "continue with --resume" in capsys.readouterr().err
+    steps, _ = latest_checkpoint(run)
+    info = json.loads((run / "train_info.json").read_text())
+    assert info["segments"][-1]["interrupted"] and info["total_steps"] == steps > 0
+    assert not (run / "model.zip").exists()
+    monkeypatch.setattr(PPO, "learn", learn)
+    assert main(["--resume", str(run), "--no-progress"]) == 0
+    assert (run / "model.zip").exists()
+
+
+
+def test_train_through_the_command_line_records_its_command(tmp_path):
+    import yaml
+
+    from uav_pursuit_cli.main import main as cli_main
+
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    run = tmp_path / "run"
+    argv = ["train", "--hyperparams", str(tmp_path / "tiny.yaml"), "--total-timesteps", "128",
+            "--n-uavs", "3", "--set", "max_cycles=10", "--out", str(run), "--no-progress"]
+    assert cli_main(argv) == 0
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["command"].startswith("uav-pursuit train --hyperparams") and "max_cycles=10" in cfg["command"]
+    # YAML env < --set < --n-uavs
+    assert (cfg["env"]["n_uavs"], cfg["env"]["max_cycles"]) == (3, 10)
+    assert (run / "model.zip").exists()
 
 
 def test_saved_model_reloads_and_predicts_the_same(tiny_run, tmp_path):
@@ -159,10 +247,16 @@ def test_hyperparams_are_data_not_code(tmp_path):
     assert hp["n_timesteps"] == 1_000_000 and hp["algo"] == "ppo"
     kw = H.algo_kwargs(hp)
     assert kw["policy_kwargs"]["activation_fn"] is nn.ReLU
-    with pytest.raises(SystemExit, match="unknown activation_fn"):
+    with pytest.raises(ConfigError, match="unknown activation_fn"):
         H.algo_kwargs(H.resolve("ppo", {"policy_kwargs": {"activation_fn": "__import__('os')"}}))
-    with pytest.raises(SystemExit, match="unknown PPO hyperparameter"):
+    with pytest.raises(ConfigError, match="unknown PPO hyperparameter"):
         H.algo_kwargs(H.resolve("ppo", {"n_stepz": 3}))
+    with pytest.raises(ConfigError, match="algo must be one of"):
+        H.resolve("a2c", {})
+    with pytest.raises(ConfigError, match="must be a number"):
+        H.algo_kwargs(H.resolve("ppo", {"learning_rate": "lin_fast"}))
+    with pytest.raises(InputError, match="not found"):
+        H.load_yaml(tmp_path / "missing.yaml")
     assert callable(H.algo_kwargs(H.resolve("sac", {"learning_rate": "lin_1e-3"}))["learning_rate"])
 
 

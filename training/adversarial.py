@@ -119,6 +119,12 @@ def _frozen(model):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from uav_pursuit_env.cli_args import report_errors
+
+    return report_errors(lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m training.adversarial", description=__doc__.split("\n\n")[0]
     )

@@ -31,6 +31,9 @@ from typing import Any
 
 import numpy as np
 
+from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
+from uav_pursuit_env.errors import InputError
+
 SUITES = Path(__file__).parent / "suites"
 DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
 DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
@@ -44,13 +47,20 @@ def load_suite(name_or_path: str | Path) -> dict[str, Any]:
         p = SUITES / f"{name_or_path}.json"
     if not p.exists():
         names = sorted(f.stem for f in SUITES.glob("*.json"))
-        raise SystemExit(f"error: unknown suite {name_or_path!r}; bundled: {', '.join(names)}")
+        raise InputError(f"unknown suite {name_or_path!r}; bundled: {', '.join(names)}")
     try:
         suite = json.loads(p.read_text())
     except json.JSONDecodeError as exc:
-        raise SystemExit(f"error: suite {p} is not valid JSON: {exc}") from None
-    if not suite.get("seeds"):
-        raise SystemExit(f"error: suite {p} has no seeds")
+        raise InputError(f"suite {p} is not valid JSON: {exc}") from None
+    if not isinstance(suite, dict):
+        raise InputError(f"suite {p} must hold a JSON object, got {type(suite).__name__}")
+    seeds = suite.get("seeds")
+    if not seeds:
+        raise InputError(f"suite {p} has no seeds")
+    if not isinstance(seeds, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise InputError(f"suite {p}: seeds must be a list of integers")
+    if not isinstance(suite.get("env", {}), dict):
+        raise InputError(f"suite {p}: env must be an object of config fields")
     suite.setdefault("name", p.stem)
     suite.setdefault("env", {})
     suite.setdefault("evader_seed", 0)
@@ -66,39 +76,32 @@ class Entry:
     source: str = ""
 
 
-def _float_list(text: str) -> list[float]:
-    return [float(x) for x in text.split(",") if x.strip()] if text else []
-
-
 def add_compare_args(p: argparse.ArgumentParser) -> None:
-    from uav_pursuit_env.cli import add_env_args
-
     p.add_argument("--suite", default="random_2uav", help="suite name in training/suites or a JSON path")
-    p.add_argument("--alphas", default="0,0.01,0.02,0.05", help="tracker alphas, comma-separated ('' for none)")
+    p.add_argument("--alphas", type=float_list(minimum=0.0, allow_empty=True), default=[0.0, 0.01, 0.02, 0.05],
+                   help="tracker alphas, comma-separated ('' for none; default 0,0.01,0.02,0.05)")
     p.add_argument("--r-th", type=float, default=1000.0, help="tracker's activation radius (m)")
     p.add_argument(
         "--models",
         default="",
         help="learned models: run folders, zips or pretrained names, comma-separated",
     )
-    p.add_argument("--episodes", type=int, default=None, help="use only the suite's first N seeds")
+    p.add_argument("--episodes", type=positive_int, default=None, help="use only the suite's first N seeds")
     p.add_argument("--out", type=Path, default=None, help="default results/compare/<suite>")
     p.add_argument("--no-gif", action="store_true", help="skip the animations")
-    p.add_argument("--gif-every", type=int, default=2, help="keep every n-th frame in the GIFs")
+    p.add_argument("--gif-every", type=positive_int, default=2, help="keep every n-th frame in the GIFs")
     p.add_argument(
         "--demo",
         action="store_true",
         help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav",
     )
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_env_args(p)
 
 
 def _tracker(cfg, alpha: float, r_th: float):
-    try:
-        from baselines import CollisionAvoidanceTracker
-    except ImportError as exc:
-        raise SystemExit(f"error: the scripted baseline is unavailable ({exc})") from None
+    from baselines import CollisionAvoidanceTracker
+
     return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th).act_batch
 
 
@@ -119,7 +122,6 @@ def compare_suite(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Run every policy on the suite; write the table, plot and GIFs; return the rows."""
-    from uav_pursuit_env.cli import prepare_out
     from uav_pursuit_env.rollout import episode_frames, rollout
 
     from .policy import LearnedPolicy
@@ -137,7 +139,7 @@ def compare_suite(
     for s in skipped:
         print(f"note: skipping {s}", file=sys.stderr)
     if not entries:
-        raise SystemExit("error: nothing to compare (no alphas and no matching models)")
+        raise InputError("nothing to compare (no alphas and no matching models)")
     out = prepare_out(
         out,
         env=cfg,
@@ -316,8 +318,6 @@ def plot_scatter(rows, path: Path, title: str) -> None:
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
     import torch
 
-    from uav_pursuit_env.cli import env_config_from_args
-
     from .policy import PRETRAINED, LearnedPolicy
 
     torch.set_num_threads(max(1, int(args.threads)))
@@ -331,13 +331,12 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         alphas = list(DEMO_ALPHAS)
     else:
         models = [m.strip() for m in args.models.split(",") if m.strip()]
-        alphas = _float_list(args.alphas)
+        alphas = list(args.alphas)
         jobs = [(args.suite, args.out)]
     all_rows = []
     for name, out in jobs:
         suite = load_suite(name)
-        args._env_defaults = dict(suite["env"])
-        cfg = env_config_from_args(args)
+        cfg = env_config_from_args(args, defaults=suite["env"])
         out = Path(out or Path("results/compare") / _safe(suite["name"]))
         t0 = time.perf_counter()
         rows = compare_suite(

@@ -15,21 +15,27 @@ import json
 import shutil
 from pathlib import Path
 
+from uav_pursuit_env.cli_args import report_errors
+from uav_pursuit_env.errors import InputError
+
 from .policy import PRETRAINED
+from .runs import read_run_config
 
 
 def export(run_dir: Path, name: str, note: str = "") -> Path:
-    import yaml
-
     run_dir = Path(run_dir)
     if not (run_dir / "model.zip").exists():
-        raise SystemExit(f"error: {run_dir} has no final model.zip (unfinished run?)")
+        raise InputError(f"{run_dir} has no final model.zip (unfinished run?)")
+    cfg = read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed", "command"))
+    if not (run_dir / "train_info.json").is_file():
+        raise InputError(f"{run_dir} has no train_info.json")
+    if not name or Path(name).name != name or name in (".", ".."):
+        raise InputError(f"the export name must be a plain folder name, got {name!r}")
     dest = PRETRAINED / name
     dest.mkdir(parents=True, exist_ok=True)
     for f in ("model.zip", "vecnormalize.pkl", "config.yaml", "config.json", "train_info.json"):
         if (run_dir / f).exists():
             shutil.copy2(run_dir / f, dest / f)
-    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     info = json.loads((run_dir / "train_info.json").read_text())
     hp = cfg["hyperparams"]
     env_changes = {k: v for k, v in cfg["env"].items() if _default(k) != v}
@@ -70,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name")
     p.add_argument("--note", default="")
     a = p.parse_args(argv)
-    print(f"exported to {export(a.run_dir, a.name, a.note)}")
-    return 0
+    return report_errors(lambda: print(f"exported to {export(a.run_dir, a.name, a.note)}"))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,7 +3,7 @@
 A file in ``training/configs/*.yaml`` is plain YAML data (``yaml.safe_load``; nothing is
 ``eval``-ed). Recognised keys, all optional:
 
-* ``algo``: ``ppo`` or ``sac``;
+* ``algo``: a name in :data:`training.algos.ALGOS` (``ppo`` or ``sac``);
 * ``n_envs``: copies of the scenario in the native VecEnv (sub-envs = ``n_envs * n_uavs``);
 * ``n_timesteps``: total agent-steps (``1e6`` and ``1.0e6`` both work);
 * ``normalize``: ``true``/``false`` or a dict of ``VecNormalize`` keywords;
@@ -22,10 +22,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-ALGOS = ("ppo", "sac")
+from uav_pursuit_env.errors import ConfigError, InputError
 
-#: Activation functions by name (YAML holds names, never code).
-ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
+from .algos import DEFAULT_ALGO, algo_class, check_algo
+
+#: Activation functions by name (YAML holds names, never code) -> their ``torch.nn`` class.
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU", "silu": "SiLU"}
 
 #: Defaults per algorithm; a YAML file and the command line override them.
 DEFAULTS: dict[str, dict[str, Any]] = {
@@ -72,38 +74,47 @@ def _number(value: Any, name: str) -> Any:
         try:
             return float(value)
         except ValueError:
-            raise SystemExit(
-                f"error: hyperparameter {name!r} must be a number, got {value!r}"
-            ) from None
+            raise ConfigError(f"hyperparameter {name!r} must be a number, got {value!r}") from None
     return value
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a hyperparameter file (plain YAML mapping) with ``yaml.safe_load``."""
+def _schedule(value: Any, name: str) -> Any:
+    """A number, or ``lin_<number>``: a linear decay from it to zero over training."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        start = float(_number(value[4:], name))
+        return lambda progress: progress * start
+    return float(_number(value, name)) if isinstance(value, str) else value
+
+
+def read_mapping(path: Path) -> dict[str, Any]:
+    """A YAML file holding a mapping, read with ``yaml.safe_load`` (an empty file: ``{}``)."""
     import yaml
 
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path} must hold a mapping, got {type(data).__name__}")
+    return data
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a hyperparameter file; a bare name is also looked up in ``training/configs/``."""
     path = Path(path)
     if not path.exists():
         bundled = Path(__file__).parent / "configs" / path.name
         if path.parent == Path(".") and bundled.exists():
             path = bundled
         else:
-            raise SystemExit(f"error: hyperparameter file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise SystemExit(f"error: cannot parse {path}: {exc}") from None
-    if not isinstance(data, dict):
-        raise SystemExit(f"error: {path} must hold a mapping, got {type(data).__name__}")
-    return data
+            raise InputError(f"hyperparameter file not found: {path}")
+    return read_mapping(path)
 
 
 def resolve(algo: str | None, file_data: dict[str, Any] | None) -> dict[str, Any]:
     """Defaults of the algorithm < the file's values; returns a new plain dict."""
     file_data = dict(file_data or {})
-    algo = (algo or file_data.get("algo") or "ppo").lower()
-    if algo not in ALGOS:
-        raise SystemExit(f"error: algo must be one of {ALGOS}, got {algo!r}")
+    algo = check_algo(algo or file_data.get("algo") or DEFAULT_ALGO)
     hp = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULTS[algo].items()}
     pk = dict(hp["policy_kwargs"])
     pk.update(file_data.pop("policy_kwargs", None) or {})
@@ -129,48 +140,26 @@ def algo_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
     import inspect
 
     import torch.nn as nn
-    from stable_baselines3 import PPO, SAC
 
-    cls = {"ppo": PPO, "sac": SAC}[hp["algo"]]
-    acts = {
-        "tanh": nn.Tanh,
-        "relu": nn.ReLU,
-        "elu": nn.ELU,
-        "leaky_relu": nn.LeakyReLU,
-        "gelu": nn.GELU,
-        "silu": nn.SiLU,
-    }
+    cls = algo_class(hp["algo"])
     kw = {k: v for k, v in hp.items() if k not in META_KEYS}
     pk = dict(kw.pop("policy_kwargs", {}) or {})
     if "activation_fn" in pk:
         name = str(pk["activation_fn"]).lower().removeprefix("nn.")
-        if name not in acts:
-            raise SystemExit(
-                f"error: unknown activation_fn {pk['activation_fn']!r}; one of {sorted(acts)}"
-            )
-        pk["activation_fn"] = acts[name]
+        if name not in ACTIVATIONS:
+            raise ConfigError(f"unknown activation_fn {pk['activation_fn']!r}; one of {sorted(ACTIVATIONS)}")
+        pk["activation_fn"] = getattr(nn, ACTIVATIONS[name])
     if "net_arch" in pk and isinstance(pk["net_arch"], dict) and hp["algo"] == "sac":
         na = pk["net_arch"]  # SB3's SAC wants {pi: [...], qf: [...]}
         pk["net_arch"] = {"pi": list(na.get("pi", [])), "qf": list(na.get("qf", na.get("vf", [])))}
     kw["policy_kwargs"] = pk
-    lr = kw.get("learning_rate")
-    if isinstance(lr, str):
-        if lr.startswith("lin_"):
-            start = float(lr[4:])
-            kw["learning_rate"] = lambda progress: progress * start
-        else:
-            kw["learning_rate"] = float(_number(lr, "learning_rate"))
-    for key in ("clip_range",):
-        v = kw.get(key)
-        if isinstance(v, str) and v.startswith("lin_"):
-            start = float(v[4:])
-            kw[key] = lambda progress, s=start: progress * s
+    for key in ("learning_rate", "clip_range"):
+        if key in kw:
+            kw[key] = _schedule(kw[key], key)
     allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
     unknown = sorted(set(kw) - allowed)
     if unknown:
-        raise SystemExit(
-            f"error: unknown {hp['algo'].upper()} hyperparameter(s): {', '.join(unknown)}"
-        )
+        raise ConfigError(f"unknown {hp['algo'].upper()} hyperparameter(s): {', '.join(unknown)}")
     for k, v in list(kw.items()):
         if k in (
             "gamma",

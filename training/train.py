@@ -24,6 +24,12 @@ The run folder holds:
   the end.
 
 SAC checkpoints hold the networks but not the replay buffer: a resumed SAC run refills it.
+
+:func:`run` is four steps: :func:`plan_run` resolves and checks everything (a bad flag,
+file, hyperparameter or checkpoint fails here or in :func:`build_model`, with nothing
+written), then :func:`build_model`, :func:`learn` and :func:`record`. Ctrl-C during
+``learn`` saves a checkpoint, records the segment and raises :class:`TrainingInterrupted`
+(a ``KeyboardInterrupt``: the command exits 130).
 """
 
 from __future__ import annotations
@@ -31,24 +37,39 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import shlex
 import sys
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-CKPT_RE = re.compile(r"^ckpt_(\d+)\.zip$")
+from uav_pursuit_env.cli_args import (
+    add_env_args,
+    command_line,
+    env_config_from_args,
+    positive_int,
+    prepare_out,
+    report_errors,
+)
+from uav_pursuit_env.errors import ConfigError, InputError
+
+from . import hyperparams as H
+from .algos import ALGOS, algo_class
+from .runs import checkpoint_path, latest_checkpoint, read_run_config, vecnormalize_path
+
+PROG = "python -m training.train"
+
+__all__ = ["RunPlan", "TrainingInterrupted", "build_model", "latest_checkpoint", "learn", "plan_run", "record", "run"]
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training, after the checkpoint and the segment were saved."""
 
 
 # ---------------------------------------------------------------------------------- parser
 def add_train_args(p: argparse.ArgumentParser) -> None:
-    from uav_pursuit_env.cli import add_env_args
-
-    p.add_argument(
-        "--algo", choices=["ppo", "sac"], default=None, help="default: ppo (or the YAML's)"
-    )
+    p.add_argument("--algo", choices=list(ALGOS), default=None, help="default: ppo (or the YAML's)")
     p.add_argument(
         "--hyperparams",
         type=Path,
@@ -56,15 +77,11 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
         metavar="YAML",
         help="rl-baselines3-zoo style file, e.g. training/configs/ppo_2uav.yaml",
     )
-    p.add_argument("--n-uavs", type=int, default=None)
+    p.add_argument("--n-uavs", type=positive_int, default=None)
     p.add_argument("--evader", default=None, help="evader mode (default: the config's, worst_case)")
-    p.add_argument(
-        "--num-envs", type=int, default=None, help="scenario copies (sub-envs = num_envs * n_uavs)"
-    )
+    p.add_argument("--num-envs", type=positive_int, default=None, help="scenario copies (sub-envs = num_envs * n_uavs)")
     p.add_argument("--total-timesteps", type=float, default=None, help="agent-steps, e.g. 2e6")
-    p.add_argument(
-        "--checkpoint-freq", type=float, default=None, help="agent-steps between checkpoints"
-    )
+    p.add_argument("--checkpoint-freq", type=float, default=None, help="agent-steps between checkpoints")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--out",
@@ -80,7 +97,7 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
         help="continue RUN_DIR from its last checkpoint with its saved config",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_env_args(p)
 
 
@@ -96,12 +113,6 @@ def _save_model(model, path: Path) -> None:
     tmp = path.with_name(path.stem + ".tmp.zip")
     model.save(tmp)
     os.replace(tmp, path)
-
-
-def latest_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
-    ck = Path(run_dir) / "checkpoints"
-    found = [(int(m.group(1)), f) for f in ck.glob("ckpt_*.zip") if (m := CKPT_RE.match(f.name))]
-    return max(found) if found else None
 
 
 def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int):
@@ -174,9 +185,10 @@ def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int):
         def save_now(self) -> None:
             steps = self.num_timesteps
             env = self.model.get_env()
+            ckpt = checkpoint_path(run_dir, steps)
             if isinstance(env, VecNormalize):  # stats first, so a model never lacks them
-                _atomic(self.dir / f"vecnormalize_{steps:012d}.pkl", lambda p: env.save(str(p)))
-            _save_model(self.model, self.dir / f"ckpt_{steps:012d}.zip")
+                _atomic(vecnormalize_path(ckpt), lambda p: env.save(str(p)))
+            _save_model(self.model, ckpt)
             self.last = steps
 
         def _on_step(self) -> bool:
@@ -185,30 +197,6 @@ def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int):
             return True
 
     return EnvMetricsCallback(), AtomicCheckpoint(checkpoint_freq)
-
-
-def _write_config(run_dir: Path, resolved: dict[str, Any]) -> None:
-    import yaml
-
-    from uav_pursuit_env.cli import prepare_out
-
-    prepare_out(run_dir, **resolved)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-
-
-def _read_config(run_dir: Path) -> dict[str, Any]:
-    import yaml
-
-    f = run_dir / "config.yaml"
-    if not f.exists():
-        raise SystemExit(f"error: cannot resume: {f} not found (is {run_dir} a run folder?)")
-    try:
-        data = yaml.safe_load(f.read_text())
-    except yaml.YAMLError as exc:
-        raise SystemExit(f"error: cannot resume: {f} is not valid YAML: {exc}") from None
-    if not isinstance(data, dict) or "env" not in data or "hyperparams" not in data:
-        raise SystemExit(f"error: cannot resume: {f} lacks the env/hyperparams sections")
-    return data
 
 
 def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
@@ -227,125 +215,151 @@ def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
     return venv
 
 
-# ---------------------------------------------------------------------------------- main
-def run(args: argparse.Namespace) -> Path:
-    """Train (or resume) and return the run folder."""
-    import torch
+# ---------------------------------------------------------------------------------- steps
+@dataclass(frozen=True)
+class RunPlan:
+    """One training segment, resolved and checked; nothing is written while planning."""
 
+    run_dir: Path
+    env: Any  # UAVPursuitConfig
+    hyperparams: dict[str, Any]
+    seed: int
+    resolved: dict[str, Any]  # what config.yaml / config.json hold
+    command: str  # the command line of this segment
+    checkpoint: tuple[int, Path] | None = None  # (steps, path) to resume from; None: a new run
+
+    @property
+    def resumed(self) -> bool:
+        return self.checkpoint is not None
+
+
+@dataclass(frozen=True)
+class Segment:
+    """What one call of :func:`learn` did."""
+
+    start_steps: int
+    end_steps: int
+    wall_time_s: float
+    interrupted: bool
+
+
+def plan_run(args: argparse.Namespace, command: str) -> RunPlan:
+    """Resolve the run from the parsed flags (a new run, or ``--resume``) and check it."""
+    return _plan_resume(args, command) if args.resume is not None else _plan_new(args, command)
+
+
+def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
+    hp = H.resolve(args.algo, H.load_yaml(args.hyperparams) if args.hyperparams else {})
+    for key, val in (
+        ("n_envs", args.num_envs),
+        ("n_timesteps", args.total_timesteps),
+        ("checkpoint_freq", args.checkpoint_freq),
+    ):
+        if val is not None:
+            hp[key] = int(val)
+    _check_counts(hp)
+    forced = {k: v for k, v in (("n_uavs", args.n_uavs), ("evader", args.evader)) if v is not None}
+    env_cfg = env_config_from_args(args, defaults=hp.pop("env", None), forced=forced)
+    if env_cfg.agent_target:
+        raise ConfigError("evader='agent' needs a target policy; use training.adversarial")
+    H.algo_kwargs(hp)  # unknown or malformed hyperparameters fail now, not after writing
+    seed = int(args.seed)
+    run_dir = Path(args.out or Path("runs") / f"{hp['algo']}_{env_cfg.n_uavs}uav_{env_cfg.evader}_s{seed}")
+    if latest_checkpoint(run_dir) is not None or (run_dir / "model.zip").exists():
+        raise InputError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+    resolved = {
+        "env": env_cfg.to_dict(),
+        "hyperparams": hp,
+        "seed": seed,
+        "command": command,
+        "versions": _versions(),
+    }
+    return RunPlan(run_dir, env_cfg, hp, seed, resolved, command)
+
+
+def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
     from uav_pursuit_env import UAVPursuitConfig
-    from uav_pursuit_env.cli import env_config_from_args
 
-    from . import hyperparams as H
-
-    torch.set_num_threads(max(1, int(args.threads)))
-    from stable_baselines3 import PPO, SAC
-
-    classes = {"ppo": PPO, "sac": SAC}
-
-    if args.resume is not None:
-        run_dir = Path(args.resume)
-        if not run_dir.is_dir():
-            raise SystemExit(f"error: cannot resume: run folder {run_dir} does not exist")
-        resolved = _read_config(run_dir)
-        hp = resolved["hyperparams"]
+    run_dir = Path(args.resume)
+    if not run_dir.is_dir():
+        raise InputError(f"cannot resume: run folder {run_dir} does not exist")
+    try:
+        resolved = read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed"))
+    except InputError as exc:
+        raise InputError(f"cannot resume: {exc}") from None
+    hp = dict(resolved["hyperparams"])
+    if args.total_timesteps is not None:  # allowed: extend a finished run
+        hp["n_timesteps"] = int(args.total_timesteps)
+    _check_counts(hp)
+    try:
         env_cfg = UAVPursuitConfig.from_dict(resolved["env"])
-        seed = int(resolved["seed"])
-        if args.total_timesteps is not None:  # allowed: extend a finished run
-            hp["n_timesteps"] = int(args.total_timesteps)
-            resolved["hyperparams"] = hp
-        ck = latest_checkpoint(run_dir)
-        if ck is None:
-            raise SystemExit(f"error: cannot resume: no checkpoint in {run_dir / 'checkpoints'}")
-    else:
-        file_data = H.load_yaml(args.hyperparams) if args.hyperparams else {}
-        hp = H.resolve(args.algo, file_data)
-        if args.num_envs is not None:
-            hp["n_envs"] = int(args.num_envs)
-        if args.total_timesteps is not None:
-            hp["n_timesteps"] = int(args.total_timesteps)
-        if args.checkpoint_freq is not None:
-            hp["checkpoint_freq"] = int(args.checkpoint_freq)
-        args._env_defaults = dict(hp.pop("env", None) or {})
-        forced = {}
-        if args.n_uavs is not None:
-            forced["n_uavs"] = args.n_uavs
-        if args.evader is not None:
-            forced["evader"] = args.evader
-        env_cfg = env_config_from_args(args, **forced)
-        if env_cfg.agent_target:
-            raise SystemExit(
-                "error: evader='agent' needs a target policy; use training.adversarial"
-            )
-        seed = int(args.seed)
-        run_dir = (
-            args.out or Path("runs") / f"{hp['algo']}_{env_cfg.n_uavs}uav_{env_cfg.evader}_s{seed}"
-        )
-        run_dir = Path(run_dir)
-        if latest_checkpoint(run_dir) is not None or (run_dir / "model.zip").exists():
-            raise SystemExit(
-                f"error: {run_dir} already holds a run; use --resume {run_dir} or another --out"
-            )
-        resolved = {
-            "env": env_cfg.to_dict(),
-            "hyperparams": hp,
-            "seed": seed,
-            "command": _command(args),
-            "versions": _versions(),
-        }
-        ck = None
-    run_dir.mkdir(parents=True, exist_ok=True)
-    _write_config(run_dir, resolved)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"cannot resume: the env config in {run_dir / 'config.yaml'} is invalid: {exc}") from exc
+    ck = latest_checkpoint(run_dir)
+    if ck is None:
+        raise InputError(f"cannot resume: no checkpoint in {run_dir / 'checkpoints'}")
+    vn = vecnormalize_path(ck[1])
+    if hp.get("normalize") and not vn.exists():
+        raise InputError(f"cannot resume: {vn} (VecNormalize stats of {ck[1].name}) is missing")
+    resolved = {**resolved, "hyperparams": hp}
+    return RunPlan(run_dir, env_cfg, hp, int(resolved["seed"]), resolved, command, ck)
 
-    algo = hp["algo"]
-    cls = classes[algo]
-    venv = make_env(env_cfg, hp["n_envs"], seed, hp.get("normalize"), float(hp.get("gamma", 0.99)))
-    total = int(hp["n_timesteps"])
-    metrics_cb, ckpt_cb = _make_callbacks(run_dir, int(hp["checkpoint_freq"]), env_cfg.n_uavs)
 
-    if ck is not None:
-        steps, path = ck
-        vn = run_dir / "checkpoints" / f"vecnormalize_{steps:012d}.pkl"
-        if hp.get("normalize"):
-            from stable_baselines3.common.vec_env import VecNormalize
+def _check_counts(hp: dict[str, Any]) -> None:
+    for key in ("n_envs", "n_timesteps", "checkpoint_freq"):
+        if int(hp[key]) < 1:
+            raise ConfigError(f"{key} must be >= 1, got {hp[key]}")
 
-            if not vn.exists():
-                raise SystemExit(
-                    f"error: cannot resume: {vn} (VecNormalize stats of {path.name}) is missing"
-                )
-            try:
-                venv = VecNormalize.load(str(vn), venv.venv)
-            except Exception as exc:  # noqa: BLE001 - any unpickling failure means corrupt
-                raise SystemExit(
-                    f"error: cannot resume: {vn} is corrupt ({type(exc).__name__}: {exc})"
-                ) from None
+
+def build_model(plan: RunPlan):
+    """The SB3 model on a fresh VecEnv: new, or loaded from the plan's checkpoint."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    hp = plan.hyperparams
+    cls = algo_class(hp["algo"])
+    venv = make_env(plan.env, hp["n_envs"], plan.seed, hp.get("normalize"), float(hp.get("gamma", 0.99)))
+    tb = str(plan.run_dir / "tb")
+    if plan.checkpoint is None:
+        kw = H.algo_kwargs(hp)
+        policy = hp.get("policy", "MlpPolicy")
+        return cls(policy, venv, seed=plan.seed, device="cpu", verbose=0, tensorboard_log=tb, **kw)
+    _, path = plan.checkpoint
+    if hp.get("normalize"):
+        vn = vecnormalize_path(path)
         try:
-            model = cls.load(str(path), env=venv, device="cpu")
-        except Exception as exc:  # noqa: BLE001 - zip/pickle/torch errors all mean corrupt
-            raise SystemExit(
-                f"error: cannot resume: checkpoint {path} is corrupt or unreadable "
-                f"({type(exc).__name__}: {exc})"
-            ) from None
-        model.set_random_seed(seed + model.num_timesteps)
-        remaining = total - model.num_timesteps
+            venv = VecNormalize.load(str(vn), venv.venv)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure means corrupt
+            raise InputError(f"cannot resume: {vn} is corrupt ({type(exc).__name__}: {exc})") from None
+    try:
+        model = cls.load(str(path), env=venv, device="cpu")
+    except Exception as exc:  # noqa: BLE001 - zip/pickle/torch errors all mean corrupt
+        raise InputError(
+            f"cannot resume: checkpoint {path} is corrupt or unreadable ({type(exc).__name__}: {exc})"
+        ) from None
+    model.set_random_seed(plan.seed + model.num_timesteps)
+    if model.tensorboard_log is None:
+        model.tensorboard_log = tb
+    return model
+
+
+def write_config(plan: RunPlan) -> None:
+    """``config.json`` and ``config.yaml`` (which ``--resume`` reads back)."""
+    import yaml
+
+    prepare_out(plan.run_dir, **plan.resolved)
+    (plan.run_dir / "config.yaml").write_text(yaml.safe_dump(plan.resolved, sort_keys=False))
+
+
+def learn(model, plan: RunPlan, progress: bool = True) -> Segment:
+    """Train up to the plan's ``n_timesteps``, checkpointing; Ctrl-C stops after a checkpoint."""
+    hp = plan.hyperparams
+    metrics_cb, ckpt_cb = _make_callbacks(plan.run_dir, int(hp["checkpoint_freq"]), plan.env.n_uavs)
+    remaining = int(hp["n_timesteps"]) - model.num_timesteps
+    if plan.resumed:
         print(
-            f"resuming {run_dir} from {path.name} at {model.num_timesteps} steps; "
+            f"resuming {plan.run_dir} from {plan.checkpoint[1].name} at {model.num_timesteps} steps; "
             f"{max(0, remaining)} to go"
         )
-    else:
-        kw = H.algo_kwargs(hp)
-        model = cls(
-            hp.get("policy", "MlpPolicy"),
-            venv,
-            seed=seed,
-            device="cpu",
-            verbose=0,
-            tensorboard_log=str(run_dir / "tb"),
-            **kw,
-        )
-        remaining = total
-    if model.tensorboard_log is None:
-        model.tensorboard_log = str(run_dir / "tb")
-
     t0 = time.perf_counter()
     start_steps = model.num_timesteps
     interrupted = False
@@ -354,52 +368,66 @@ def run(args: argparse.Namespace) -> Path:
             model.learn(
                 total_timesteps=remaining,
                 callback=[metrics_cb, ckpt_cb],
-                progress_bar=not args.no_progress,
-                reset_num_timesteps=ck is None,
-                tb_log_name=algo,
+                progress_bar=progress,
+                reset_num_timesteps=not plan.resumed,
+                tb_log_name=hp["algo"],
             )
         except KeyboardInterrupt:
             interrupted = True
             print("interrupted: saving a checkpoint", file=sys.stderr)
     wall = time.perf_counter() - t0
-    ckpt_cb.save_now() if (
-        ckpt_cb.model is not None and ckpt_cb.last != model.num_timesteps
-    ) else None
-    if not interrupted:
-        _save_model(model, run_dir / "model.zip")
-        from stable_baselines3.common.vec_env import VecNormalize
+    if ckpt_cb.model is not None and ckpt_cb.last != model.num_timesteps:
+        ckpt_cb.save_now()
+    return Segment(int(start_steps), int(model.num_timesteps), wall, interrupted)
 
+
+def record(model, plan: RunPlan, seg: Segment) -> None:
+    """The final model (unless interrupted) and the segment in ``train_info.json``."""
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    run_dir = plan.run_dir
+    if not seg.interrupted:
+        _save_model(model, run_dir / "model.zip")
+        venv = model.get_env()
         if isinstance(venv, VecNormalize):
             _atomic(run_dir / "vecnormalize.pkl", lambda p: venv.save(str(p)))
     info_path = run_dir / "train_info.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {"segments": []}
-    seg = {
-        "start_steps": int(start_steps),
-        "end_steps": int(model.num_timesteps),
-        "wall_time_s": round(wall, 2),
-        "agent_steps_per_s": round((model.num_timesteps - start_steps) / max(wall, 1e-9), 1),
-        "resumed": ck is not None,
-        "command": _command(args),
-        "interrupted": interrupted,
-    }
-    info["segments"].append(seg)
-    info["total_steps"] = int(model.num_timesteps)
+    info["segments"].append(
+        {
+            "start_steps": seg.start_steps,
+            "end_steps": seg.end_steps,
+            "wall_time_s": round(seg.wall_time_s, 2),
+            "agent_steps_per_s": round((seg.end_steps - seg.start_steps) / max(seg.wall_time_s, 1e-9), 1),
+            "resumed": plan.resumed,
+            "command": plan.command,
+            "interrupted": seg.interrupted,
+        }
+    )
+    info["total_steps"] = seg.end_steps
     info["wall_time_s"] = round(sum(s["wall_time_s"] for s in info["segments"]), 2)
     info["torch_threads"] = torch.get_num_threads()
     info_path.write_text(json.dumps(info, indent=2) + "\n")
     print(
-        f"{'stopped' if interrupted else 'done'}: {model.num_timesteps} agent-steps, "
-        f"{wall:.1f} s this segment; run folder {run_dir}"
+        f"{'stopped' if seg.interrupted else 'done'}: {seg.end_steps} agent-steps, "
+        f"{seg.wall_time_s:.1f} s this segment; run folder {run_dir}"
     )
-    if interrupted:
-        raise SystemExit(130)
-    return run_dir
 
 
-def _command(args: argparse.Namespace) -> str:
-    """The command line that started this segment (set by ``main`` and ``training.cli``)."""
-    prog, argv = getattr(args, "_argv", ("python -m training.train", sys.argv[1:]))
-    return " ".join([prog, *(shlex.quote(str(a)) for a in argv)])
+def run(args: argparse.Namespace, command: str) -> Path:
+    """Train (or resume) and return the run folder; ``command`` is recorded with the run."""
+    import torch
+
+    torch.set_num_threads(max(1, int(args.threads)))
+    plan = plan_run(args, command)
+    model = build_model(plan)
+    write_config(plan)
+    seg = learn(model, plan, progress=not args.no_progress)
+    record(model, plan, seg)
+    if seg.interrupted:
+        raise TrainingInterrupted(f"checkpoint saved; continue with --resume {plan.run_dir}")
+    return plan.run_dir
 
 
 def _versions() -> dict[str, str]:
@@ -416,14 +444,16 @@ def _versions() -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m training.train", description=__doc__.split("\n\n")[0]
-    )
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     add_train_args(p)
     args = p.parse_args(argv)
-    args._argv = ("python -m training.train", list(sys.argv[1:] if argv is None else argv))
-    run(args)
-    return 0
+
+    def train() -> int:
+        run(args, command=command_line(PROG, argv))
+        return 0
+
+    return report_errors(train)
 
 
 if __name__ == "__main__":  # pragma: no cover

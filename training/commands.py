@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import argparse
 
+from uav_pursuit_env.cli_args import command_line
 
-def _train(args: argparse.Namespace) -> int:
-    import sys
 
+def _train(args: argparse.Namespace, argv: list[str]) -> int:
     from .train import run
 
-    args._argv = ("uav-pursuit train", sys.argv[2:])
-    run(args)
+    run(args, command=command_line("uav-pursuit", argv))
     return 0
 
 
-def _compare(args: argparse.Namespace) -> int:
+def _compare(args: argparse.Namespace, argv: list[str]) -> int:
     from .compare import run
 
     run(args)

@@ -6,20 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
-from uav_pursuit_env.cli import add_env_args, env_config_from_args, prepare_out
+from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
+
+#: Fig. 2's target: still at the centre, then dashing +x (``--set evader=...`` overrides).
+HEAD_ON_DEFAULTS = {"evader": "stationary_then_dash"}
 
 
-def _alphas(text: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"alphas must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(a < 0 for a in vals):
-        raise argparse.ArgumentTypeError("alphas must be >= 0")
-    return vals
-
-
-def _evaluate(args) -> int:
+def _evaluate(args, argv) -> int:
     from .experiments import evaluate, format_table
 
     cfg = env_config_from_args(args)
@@ -36,10 +29,10 @@ def _avoidance_kw(args) -> dict:
     return {"centre": args.centre, "head_on_cone_deg": args.head_on_cone, "escape": args.escape}
 
 
-def _head_on(args) -> int:
+def _head_on(args, argv) -> int:
     from .experiments import head_on
 
-    cfg = env_config_from_args(args, scenario="head_on", n_uavs=2)
+    cfg = env_config_from_args(args, defaults=HEAD_ON_DEFAULTS, forced={"scenario": "head_on", "n_uavs": 2})
     kw = _avoidance_kw(args)
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, **kw)
     rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every, **kw)
@@ -51,11 +44,11 @@ def _head_on(args) -> int:
     return 0
 
 
-def _sweep(args) -> int:
+def _sweep(args, argv) -> int:
     from .experiments import PAPER_ALPHAS, sweep, sweep_config
 
     alphas = args.alpha or list(PAPER_ALPHAS)
-    base = env_config_from_args(args, scenario="random", evader="random_heading").to_dict()
+    base = env_config_from_args(args, forced={"scenario": "random", "evader": "random_heading"}).to_dict()
     base.pop("n_uavs")
     cfgs = {n: sweep_config(n, **base) for n in args.n_uavs}
     kw = _avoidance_kw(args)
@@ -99,12 +92,12 @@ def add_avoidance_args(p) -> None:
 def add_subcommands(sub) -> None:
     def common(p, alpha_default):
         add_env_args(p)
-        p.add_argument("--alpha", type=_alphas, default=alpha_default, help="comma-separated alphas")
+        p.add_argument("--alpha", type=float_list(minimum=0.0), default=alpha_default, help="comma-separated alphas")
         p.add_argument("--r-th", type=float, default=1000.0, help="activation radius r_th [m]")
 
     p = sub.add_parser("evaluate", help="the scripted tracker over a seeded scenario suite")
     common(p, [0.0, 0.02])
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--seed", type=int, default=0, help="first seed of the suite")
     p.add_argument("--solver", choices=["exact", "sampling"], default="exact")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
@@ -113,8 +106,7 @@ def add_subcommands(sub) -> None:
 
     p = sub.add_parser("head-on", help="paper Fig. 2: the head-on encounter")
     common(p, [0.0, 0.02])
-    p.set_defaults(_env_defaults={"evader": "stationary_then_dash"})
-    p.add_argument("--every", type=int, default=1, help="keep every n-th frame of the GIF")
+    p.add_argument("--every", type=positive_int, default=1, help="keep every n-th frame of the GIF")
     p.add_argument("--no-gif", action="store_true")
     add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/head_on"))
@@ -122,10 +114,10 @@ def add_subcommands(sub) -> None:
 
     p = sub.add_parser("sweep", help="paper Figs. 5 and 4: Monte Carlo over alpha for 2 and 5 UAVs")
     common(p, None)
-    p.add_argument("--n-uavs", type=int, nargs="+", default=[2, 5])
-    p.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per alpha and team size")
+    p.add_argument("--n-uavs", type=positive_int, nargs="+", default=[2, 5])
+    p.add_argument("--runs", type=positive_int, default=1000, help="Monte Carlo runs per alpha and team size")
     p.add_argument("--seed", type=int, default=0, help="first seed")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
     add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/sweep"))

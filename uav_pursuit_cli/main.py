@@ -1,0 +1,52 @@
+"""``uav-pursuit``: the project's command line.
+
+Each package contributes its subcommands from a module whose import is light (heavy
+imports happen inside the command functions), through ``add_subcommands(subparsers)``:
+
+* :mod:`uav_pursuit_cli.render`: ``render`` (the env with any of the named policies);
+* :mod:`baselines.commands`: ``evaluate``, ``head-on``, ``sweep``;
+* :mod:`training.commands`: ``train``, ``compare``;
+* :mod:`benchmarks.commands`: ``bench``.
+
+A command function is called as ``func(args, argv)``, with ``argv`` the command line after
+the program name. Every command that writes results writes them as CSV/JSON next to
+``config.json``, the resolved configuration that produced them.
+
+Exit status: 0 on success; 2 for a user error (a bad argument, config, file or model:
+one line ``error: ...`` on stderr, no traceback; argparse's usage errors are also 2);
+130 after Ctrl-C (``train`` saves a checkpoint first). Anything else is a bug and shows
+its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from uav_pursuit_env.cli_args import report_errors
+
+PROVIDERS = ("uav_pursuit_cli.render", "baselines.commands", "training.commands", "benchmarks.commands")
+
+DESCRIPTION = "UAV pursuit: the env, the paper's scripted tracker, SB3 training and the benchmarks."
+EPILOG = "exit status: 0 ok, 2 bad input (one-line 'error: ...'), 130 interrupted"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser with every provider's subcommands."""
+    parser = argparse.ArgumentParser(prog="uav-pursuit", description=DESCRIPTION, epilog=EPILOG)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in PROVIDERS:
+        importlib.import_module(name).add_subcommands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    return report_errors(lambda: args.func(args, argv))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
