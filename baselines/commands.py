@@ -13,14 +13,16 @@ HEAD_ON_DEFAULTS = {"evader": "stationary_then_dash"}
 
 
 def _evaluate(args, argv) -> int:
-    from .experiments import evaluate, format_table
+    from uav_pursuit_env.results import markdown_table
+
+    from .experiments import evaluate
 
     cfg = env_config_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
                       line_search=args.line_search, seeds=[seeds[0], seeds[-1]])
     rows = evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search)
-    print(format_table(rows))
+    print(markdown_table(rows))
     print(f"wrote {out}/summary.md, summary.csv, summary.json, episodes.csv, cost_vs_separation.png")
     return 0
 
@@ -30,6 +32,8 @@ def _avoidance_kw(args) -> dict:
 
 
 def _head_on(args, argv) -> int:
+    from uav_pursuit_env.results import COST_UNIT, cost_in_unit
+
     from .experiments import head_on
 
     cfg = env_config_from_args(args, defaults=HEAD_ON_DEFAULTS, forced={"scenario": "head_on", "n_uavs": 2})
@@ -37,14 +41,17 @@ def _head_on(args, argv) -> int:
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, **kw)
     rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every, **kw)
     for r in rows:
+        cost = cost_in_unit(r["tracking_cost"])
         print(f"alpha = {r['alpha']:<6} closest distance {r['closest_distance_m']:7.1f} m "
-              f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {r['tracking_cost'] / 1e6:.2f} km²·s")
+              f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {cost:.2f} {COST_UNIT}")
     print("paper: closest distance about 200 m at alpha = 0.02")
     print(f"wrote {out}/head_on.png, head_on.json, head_on.csv, trajectory_*.csv" + ("" if args.no_gif else ", *.gif"))
     return 0
 
 
 def _sweep(args, argv) -> int:
+    from uav_pursuit_env.results import COST_UNIT, cost_in_unit
+
     from .experiments import PAPER_ALPHAS, sweep, sweep_config
 
     alphas = args.alpha or list(PAPER_ALPHAS)
@@ -56,10 +63,11 @@ def _sweep(args, argv) -> int:
                       r_th=args.r_th, seed0=args.seed, line_search=args.line_search, **kw)
     summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
                     line_search=args.line_search, **kw)
-    print(f"{'N':>3} {'alpha':>6} {'min sep mean':>13} {'std':>7} {'worst':>7} {'cost [km²s]':>12} {'coll':>5}")
+    cost_head = f"cost [{COST_UNIT}]"
+    print(f"{'N':>3} {'alpha':>6} {'min sep mean':>13} {'std':>7} {'worst':>7} {cost_head:>13} {'coll':>5}")
     for r in summary["rows"]:
         print(f"{r['n_uavs']:>3} {r['alpha']:>6.3f} {r['min_sep_mean']:>13.1f} {r['min_sep_std']:>7.1f} "
-              f"{r['min_sep_worst']:>7.1f} {r['cost_mean'] / 1e6:>12.3f} {r['collisions']:>5}")
+              f"{r['min_sep_worst']:>7.1f} {cost_in_unit(r['cost_mean']):>13.3f} {r['collisions']:>5}")
     print(json.dumps(summary["claims"], indent=2))
     print(f"wrote {out}/sweep.csv, sweep_runs.csv, sweep.json, sweep_*uav.png")
     return 0

@@ -10,7 +10,6 @@ Each writes CSV/JSON (and PNG/GIF) into its output folder next to ``config.json`
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -19,6 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from uav_pursuit_env import UAVPursuitConfig
+from uav_pursuit_env.results import (
+    COST_UNIT,
+    TABLE_NOTE,
+    cost_in_unit,
+    markdown_table,
+    plot_cost_vs_separation,
+    tracker_label,
+    write_csv,
+)
 from uav_pursuit_env.rollout import RolloutResult, episode_frames, rollout
 
 from .tracker import CollisionAvoidanceTracker
@@ -30,15 +38,6 @@ def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
     """``act_batch`` of a :class:`CollisionAvoidanceTracker`; ``kw`` go to its constructor
     (e.g. ``r_th``, ``centre``, ``head_on_cone_deg``, ``escape``)."""
     return CollisionAvoidanceTracker(cfg, alpha=alpha, **kw).act_batch
-
-
-def write_csv(path: Path, rows: list[dict]) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return path
 
 
 def episode_rows(res: RolloutResult, **extra) -> list[dict]:
@@ -55,56 +54,24 @@ def episode_rows(res: RolloutResult, **extra) -> list[dict]:
     ]
 
 
-def format_table(rows: list[dict], name_key: str = "policy") -> str:
-    """A Markdown table of summaries (costs in km²·s)."""
-    head = (f"| {name_key} | tracking cost [km²·s] | RMS distance [m] | min separation mean ± std [m] "
-            "| worst [m] | collisions | episodes | µs/decision |")
-    lines = [head, "|" + "---|" * 8]
-    for r in rows:
-        lines.append(
-            f"| {r[name_key]} | {r['tracking_cost_mean'] / 1e6:.3f} ± {r['tracking_cost_std'] / 1e6:.3f} "
-            f"| {r['rms_distance_mean']:.1f} | {r['min_separation_mean']:.1f} ± {r['min_separation_std']:.1f} "
-            f"| {r['min_separation_worst']:.1f} | {r['collisions']} | {r['episodes']} | {r['decision_time_us']:.1f} |"
-        )
-    return "\n".join(lines)
-
-
 # ------------------------------------------------------------------------------ evaluate
 def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
              solver: str = "exact", line_search: str = "exact", progress: bool = True) -> list[dict]:
-    """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/PNG; return summaries."""
+    """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/Markdown and the
+    cost-versus-separation plot; return the summary rows."""
     summaries, rows = [], []
     for a in alphas:
         pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0)
         res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
-        summaries.append({"policy": f"tracker α={a}", "alpha": a, **res.summary()})
+        summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
         rows += episode_rows(res, alpha=a)
     write_csv(out / "episodes.csv", rows)
     write_csv(out / "summary.csv", summaries)
     (out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
-    (out / "summary.md").write_text(format_table(summaries) + "\n")
-    _scatter(rows, out / "cost_vs_separation.png")
+    title = f"the tracker on {len(seeds)} episodes"
+    (out / "summary.md").write_text(f"# {title}\n\n{TABLE_NOTE}\n\n{markdown_table(summaries)}\n")
+    plot_cost_vs_separation(summaries, out / "cost_vs_separation.png", title)
     return summaries
-
-
-def _scatter(rows, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    for a in sorted({r["alpha"] for r in rows}):
-        sel = [r for r in rows if r["alpha"] == a]
-        ax.scatter([r["min_separation"] for r in sel], [r["tracking_cost"] / 1e6 for r in sel], s=12,
-                   alpha=0.7, label=f"α={a}")
-    ax.set_xlabel("minimum separation [m]")
-    ax.set_ylabel("tracking cost [km²·s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------ head-on
@@ -117,12 +84,6 @@ def fine_separation(pos, vel, dt: float, per_step: int = 200):
     d = np.linalg.norm(p[..., 1, :] - p[..., 0, :], axis=-1).T.reshape(-1)
     t = (np.arange(len(pos) - 1)[:, None] * dt + tau[:, 0, 0, 0][None]).reshape(-1)
     return t, d
-
-
-def head_on_config(**overrides) -> UAVPursuitConfig:
-    """Fig. 2: 2 UAVs 1 km apart head-on at 25 m/s, target still at the centre, then +x."""
-    base = {"n_uavs": 2, "scenario": "head_on", "evader": "stationary_then_dash"}
-    return UAVPursuitConfig.from_dict({**base, **overrides})
 
 
 def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif: bool = True,
@@ -248,7 +209,7 @@ def _sweep_plot(rows, path: Path, n: int) -> None:
     a = np.array([r["alpha"] for r in rows])
     m = np.array([r["min_sep_mean"] for r in rows])
     s = np.array([r["min_sep_std"] for r in rows])
-    c = np.array([r["cost_mean"] for r in rows]) / 1e6
+    c = np.array([cost_in_unit(r["cost_mean"]) for r in rows])
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ax.errorbar(a, m, yerr=s, fmt="o-", capsize=3, color="tab:blue", label="min separation, mean ± 1σ")
     if len(rows) and rows[0]["alpha"] == 0.0:
@@ -257,7 +218,7 @@ def _sweep_plot(rows, path: Path, n: int) -> None:
     ax.set_ylabel("minimum inter-UAV distance [m]", color="tab:blue")
     ax2 = ax.twinx()
     ax2.plot(a, c, "s--", color="tab:red", label="tracking cost")
-    ax2.set_ylabel("tracking cost, mean [km²·s]", color="tab:red")
+    ax2.set_ylabel(f"tracking cost, mean [{COST_UNIT}]", color="tab:red")
     ax.set_title(f"{n} UAVs, {rows[0]['runs'] if rows else 0} runs per α (paper Fig. {'5' if n == 2 else '4'})")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()

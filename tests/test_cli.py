@@ -34,10 +34,14 @@ def test_evaluate_prints_table_and_writes_results(tmp_path, capsys):
     out = tmp_path / "e"
     assert main(["evaluate", "--episodes", "3", "--alpha", "0,0.02", "--set", "max_cycles=6", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "tracking cost" in text and "α=0.02" in text
+    assert "tracking cost" in text and "km²·s" in text and "tracker a=0.02" in text
     rows = json.loads((out / "summary.json").read_text())
     assert [r["alpha"] for r in rows] == [0.0, 0.02] and rows[0]["episodes"] == 3
     assert (out / "episodes.csv").read_text().count("\n") == 7
+    # the shared table (uav_pursuit_env.results): costs in km²·s, the unit in the header
+    md = (out / "summary.md").read_text()
+    cost = rows[1]["tracking_cost_mean"] / 1e6
+    assert "| tracking cost mean ± std [km²·s] |" in md and f"| tracker a=0.02 | {cost:.2f} ± " in md
     assert (out / "cost_vs_separation.png").exists()
 
 
@@ -169,7 +173,7 @@ def test_bench_script_still_runs_from_a_checkout(tmp_path):
 
 def test_env_package_does_not_import_the_layers_above():
     code = (
-        "import sys, uav_pursuit_env, uav_pursuit_env.cli_args, uav_pursuit_env.rollout\n"
+        "import sys, uav_pursuit_env, uav_pursuit_env.cli_args, uav_pursuit_env.results, uav_pursuit_env.rollout\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
         "('baselines', 'training', 'benchmarks', 'uav_pursuit_cli'))\n"
         "print(bad)\n"

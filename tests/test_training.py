@@ -282,7 +282,7 @@ def test_compare_end_to_end_on_a_tiny_suite(tiny_run, tmp_path):
         assert (out / f).exists(), f
     assert len(list(out.glob("anim_*.gif"))) == len(rows)
     md = (out / "results.md").read_text()
-    assert "run" in md and "tracking cost" in md
+    assert "run" in md and "tracking cost mean ± std [km²·s]" in md and "cost / tracker a=0.02" in md
     learned = [r for r in rows if r["kind"] == "learned"][0]
     assert learned["episodes"] == 3 and np.isfinite(learned["tracking_cost_mean"])
 

@@ -14,14 +14,14 @@ decides the env; a model trained for another team size is skipped with a note.
 Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv``, ``results.md``
 (per policy: tracking cost mean ± std, RMS distance, minimum separation mean and worst,
 collisions, compute time per UAV decision, and the cost relative to the tracker at the
-reference alpha), ``cost_vs_separation.png`` (the tracker's alpha sweep as a curve,
-learned policies as points) and ``anim_<policy>.gif`` (the suite's first episode).
+reference alpha; the table and plot formats are :mod:`uav_pursuit_env.results`'s, costs in
+km²·s), ``cost_vs_separation.png`` (the tracker's alpha sweep as a curve, learned
+policies as points) and ``anim_<policy>.gif`` (the suite's first episode).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 import time
@@ -33,6 +33,14 @@ import numpy as np
 
 from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
 from uav_pursuit_env.errors import InputError
+from uav_pursuit_env.results import (
+    TABLE_NOTE,
+    markdown_table,
+    plot_cost_vs_separation,
+    summary_columns,
+    tracker_label,
+    write_csv,
+)
 
 SUITES = Path(__file__).parent / "suites"
 DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
@@ -127,7 +135,7 @@ def compare_suite(
     from .policy import LearnedPolicy
 
     seeds = list(suite["seeds"])[: episodes or None]
-    entries: list[Entry] = [Entry(f"tracker a={a:g}", "tracker", a, _tracker(cfg, a, r_th)) for a in alphas]
+    entries: list[Entry] = [Entry(tracker_label(a), "tracker", a, _tracker(cfg, a, r_th)) for a in alphas]
     skipped = []
     for m in models:
         lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
@@ -187,44 +195,15 @@ def compare_suite(
         (
             f"{int(start_hit.sum())} of {len(seeds)} episodes start with two UAVs closer than "
             f"collision_distance = {cfg.collision_distance:g} m (a collision no policy can avoid); "
-            "the last column leaves them out."
+            "the column '… not starting in one' leaves them out."
         )
         if start_hit.any()
         else ""
     )
     write_tables(rows, out, suite["name"], len(seeds), ref is not None, note)
-    plot_scatter(rows, out / "cost_vs_separation.png", f"{suite['name']} ({len(seeds)} episodes)")
+    title = f"{suite['name']} ({len(seeds)} episodes)"
+    plot_cost_vs_separation(rows, out / "cost_vs_separation.png", title)
     return rows
-
-
-COLUMNS = [
-    ("policy", "policy", "{}"),
-    ("tracking_cost_mean", "tracking cost mean (m²s)", "{:.4g}"),
-    ("tracking_cost_std", "± std", "{:.3g}"),
-    ("cost_vs_ref", f"cost / tracker a={REF_ALPHA:g}", "{:.3f}"),
-    ("rms_distance_mean", "RMS dist (m)", "{:.1f}"),
-    ("min_separation_mean", "min sep mean (m)", "{:.1f}"),
-    ("min_separation_worst", "min sep worst (m)", "{:.1f}"),
-    ("collisions", "collisions (pair-steps)", "{}"),
-    ("episodes_with_collision", "episodes w/ collision", "{}"),
-    ("collision_episodes_excl_start", "… not starting in collision", "{}"),
-    ("decision_time_us", "µs / decision", "{:.2f}"),
-]
-
-
-def _fmt(fmt: str, v) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float) and v == float("inf"):
-        return "inf"
-    return fmt.format(v)
-
-
-def markdown_table(rows: list[dict[str, Any]]) -> str:
-    head = "| " + " | ".join(c[1] for c in COLUMNS) + " |"
-    sep = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(COLUMNS))) + "|"
-    body = ["| " + " | ".join(_fmt(f, r.get(k)) for k, _, f in COLUMNS) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
 
 
 def _starts_in_collision(cfg, seeds) -> np.ndarray:
@@ -237,82 +216,40 @@ def _starts_in_collision(cfg, seeds) -> np.ndarray:
     return d.min(axis=(1, 2)) < cfg.collision_distance
 
 
+CSV_FIELDS = (
+    "policy",
+    "kind",
+    "alpha",
+    "episodes",
+    "tracking_cost_mean",
+    "tracking_cost_std",
+    "cost_vs_ref",
+    "rms_distance_mean",
+    "rms_distance_std",
+    "min_separation_mean",
+    "min_separation_std",
+    "min_separation_worst",
+    "collisions",
+    "episodes_with_collision",
+    "collision_episodes_excl_start",
+    "return_mean",
+    "decision_time_us",
+    "wall_s",
+    "source",
+)
+
+
 def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool, note: str = "") -> None:
-    keys = [
-        "policy",
-        "kind",
-        "alpha",
-        "episodes",
-        "tracking_cost_mean",
-        "tracking_cost_std",
-        "cost_vs_ref",
-        "rms_distance_mean",
-        "rms_distance_std",
-        "min_separation_mean",
-        "min_separation_std",
-        "min_separation_worst",
-        "collisions",
-        "episodes_with_collision",
-        "return_mean",
-        "decision_time_us",
-        "wall_s",
-        "source",
-    ]
-    with open(out / "results.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    md = [
-        f"# {suite_name}: {n} episodes",
-        "",
-        "Tracking cost: ∫|y − z|² dt per UAV (eq. 1), mean over UAVs; min sep: each episode's "
-        "closest inter-UAV distance; µs / decision: policy compute per UAV per step (batched "
-        "over the suite).",
-        "",
-        markdown_table(rows),
-        "",
-    ]
+    """``results.csv`` (raw SI values) and ``results.md`` (the shared summary table)."""
+    write_csv(out / "results.csv", rows, CSV_FIELDS)
+    ref = tracker_label(REF_ALPHA)
+    md = [f"# {suite_name}: {n} episodes", "", TABLE_NOTE, "",
+          markdown_table(rows, summary_columns(ref_label=ref, excl_start=True)), ""]
     if note:
         md += [note, ""]
     if not has_ref:
-        md.append(f"(no tracker at alpha={REF_ALPHA:g} in this run, so no relative cost)")
+        md.append(f"(no {ref} in this run, so no relative cost)")
     (out / "results.md").write_text("\n".join(md) + "\n")
-
-
-def plot_scatter(rows, path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    tr = sorted((r for r in rows if r["kind"] == "tracker"), key=lambda r: r["alpha"])
-    if tr:
-        xs = [r["min_separation_mean"] for r in tr]
-        ys = [r["tracking_cost_mean"] for r in tr]
-        ax.plot(xs, ys, "-o", color="tab:blue", label="scripted tracker (alpha sweep)")
-        for r, x, y in zip(tr, xs, ys):
-            ax.annotate(f"a={r['alpha']:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
-    markers = "s^Dv<>P*X"
-    colours = ["tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink"]
-    for k, r in enumerate(r for r in rows if r["kind"] == "learned"):
-        ax.plot(
-            r["min_separation_mean"],
-            r["tracking_cost_mean"],
-            markers[k % len(markers)],
-            color=colours[k % len(colours)],
-            ms=9,
-            label=f"{r['policy']}" + (f" ({r['collisions']} coll.)" if r["collisions"] else ""),
-        )
-    ax.set_xlabel("mean minimum separation (m)  → safer")
-    ax.set_ylabel("mean tracking cost (m² s)  ↓ better")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
