@@ -12,6 +12,7 @@ from . import uav_pursuit_v0
 from .config import EVADER_MODES, SCENARIOS, UAVPursuitConfig
 from .core import UAVPursuitCore
 from .env import UAVPursuitParallelEnv, env, parallel_env, raw_env
+from .gym_env import register_gymnasium
 
 ENV_ID = "uav_pursuit/UAVPursuit-v0"
 
@@ -26,6 +27,7 @@ def _register() -> None:
 
 
 _register()
+register_gymnasium()  # Gymnasium ids: uav_pursuit/UAVTrack-v0, ... (gym_env.py)
 
 __all__ = [
     "ENV_ID",

@@ -1,0 +1,134 @@
+"""Native ``gymnasium.vector.VectorEnv`` over the batched core.
+
+Every (env, UAV) pair is one sub-env, so one policy is shared by all UAVs (parameter
+sharing), as in the SB3 VecEnv :mod:`uav_pursuit_env.vector`: ``num_envs`` copies of the
+scenario give ``num_envs * n_uavs`` sub-envs, laid out env-major (sub-env ``e * N + i`` is
+UAV ``i`` of copy ``e``). With the registered single-UAV ids (``n_uavs=1``) the two
+counts coincide, so ``gym.make_vec("uav_pursuit/UAVTrack-v0", num_envs=64)`` has 64
+sub-envs. All UAVs of a copy end their episode together.
+
+Autoreset: **same-step** (``metadata["autoreset_mode"] == AutoresetMode.SAME_STEP``).
+On the step where a sub-env's episode ends, ``terminations``/``truncations`` flag it,
+the returned observation is already the first observation of its next episode,
+``infos["final_obs"]`` (an object array, ``None`` elsewhere; mask ``infos["_final_obs"]``)
+holds the last observation of the finished episode, and ``infos["final_info"]`` (mask
+``infos["_final_info"]``) its last info, i.e. the episode's final metrics. Every action
+passed to :meth:`step` is applied; no step is spent on resets. This is what
+``gymnasium.vector.SyncVectorEnv(..., autoreset_mode=AutoresetMode.SAME_STEP)`` returns
+for the same sub-envs.
+
+``infos`` holds, every step and for every sub-env (mask ``"_<key>"`` all true), the
+episode metrics so far: ``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``
+(per UAV), ``min_separation``, ``collisions`` (its copy's), ``step``.
+
+With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
+observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
+
+Seeding: ``reset(seed=s)`` reseeds the core's one generator (one int seeds the batch).
+Bad actions (wrong shape, NaN/inf) raise ``InputError`` before anything changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .config import UAVPursuitConfig, resolve_config
+from .core import UAVPursuitCore
+from .errors import ConfigError, InputError
+from .gym_env import uav_observation_space
+
+_PER_UAV = ("tracking_cost", "rms_distance", "clip", "clip_total")
+_PER_ENV = ("min_separation", "collisions")
+
+
+class UAVPursuitVectorEnv(VectorEnv):
+    """Gymnasium VectorEnv with ``num_envs * n_uavs`` sub-envs sharing one policy."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 16,
+        config: UAVPursuitConfig | dict | None = None,
+        seed: int | None = None,
+        target_policy: Callable[[np.ndarray], np.ndarray] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        self.config = cfg = resolve_config(config, **overrides)
+        if render_mode is not None:
+            raise InputError("UAVPursuitVectorEnv does not render; use UAVTrackEnv or the PettingZoo env")
+        if cfg.agent_target and target_policy is None:
+            raise ConfigError("evader: 'agent' needs a target_policy(obs) -> actions callable")
+        self.target_policy = target_policy
+        self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+        self.n_envs, self.n_uavs = self.core.E, self.core.N
+        self.num_envs = self.n_envs * self.n_uavs
+        self.render_mode = None
+        self.single_observation_space = uav_observation_space(cfg)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    # ------------------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start new episodes in every sub-env; ``options={"state": ...}`` as in the env."""
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
+            raise InputError(f"seed must be one int (it seeds the whole batch) or None, got {seed!r}")
+        state = None
+        if options is not None:
+            if not isinstance(options, dict):
+                raise InputError(f"options must be a dict or None, got {type(options)}")
+            state = options.get("state")
+            if state is not None:
+                self.core.check_state(state)  # validate before reseeding anything
+        super().reset(seed=seed)
+        if seed is not None:
+            self.core.seed(int(seed))
+        obs = self.core.reset(state=state)
+        return obs.reshape(self.num_envs, -1), self._infos()
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InputError("actions must be finite (got NaN or inf)")
+        ta = self.target_policy(self.core.target_observe()) if self.config.agent_target else None
+        res = self.core.step(a.reshape(self.n_envs, self.n_uavs, 2), ta)
+        N = self.n_uavs
+        terminations = np.repeat(res.terminated, N)
+        truncations = np.repeat(res.truncated, N)
+        obs = res.obs.reshape(self.num_envs, -1)
+        infos = self._infos()
+        done_env = res.terminated | res.truncated
+        if done_env.any():
+            done = np.repeat(done_env, N)
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for s in np.flatnonzero(done):
+                final_obs[s] = obs[s]
+            final_info = {k: v for k, v in infos.items() if not k.startswith("_")}
+            final_info.update({f"_{k}": done for k in list(final_info)})
+            obs = self.core.reset(mask=done_env).reshape(self.num_envs, -1)
+            infos = self._infos()
+            infos.update(final_obs=final_obs, _final_obs=done, final_info=final_info, _final_info=done)
+        return obs, res.rewards.reshape(-1), terminations, truncations, infos
+
+    def _infos(self) -> dict[str, Any]:
+        m = self.core.metrics()
+        out: dict[str, Any] = {k: m[k].reshape(-1) for k in _PER_UAV}
+        for k in _PER_ENV:
+            out[k] = np.repeat(m[k], self.n_uavs)
+        out["step"] = np.repeat(m["steps"], self.n_uavs)
+        mask = np.ones(self.num_envs, dtype=bool)
+        out.update({f"_{k}": mask for k in list(out)})
+        return out
+
+    def close_extras(self, **kwargs: Any) -> None:
+        pass
