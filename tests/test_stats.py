@@ -1,0 +1,149 @@
+"""Bootstrap intervals: coverage on synthetic data, paired vs unpaired width, exact
+reproducibility, and the edge cases (empty, NaN, inf, one observation)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from uav_pursuit_env.errors import InputError
+from uav_pursuit_env.stats import (
+    Interval,
+    _norm_cdf,
+    _norm_ppf,
+    bootstrap_mean,
+    paired_difference,
+    paired_ratio,
+    unpaired_difference,
+)
+
+
+def test_normal_quantiles():
+    assert _norm_ppf(0.975) == pytest.approx(1.959963984540054, abs=1e-13)
+    assert _norm_ppf(0.5) == 0.0
+    for p in (1e-12, 1e-4, 0.02, 0.3, 0.9, 0.999999):
+        assert _norm_cdf(_norm_ppf(p)) == pytest.approx(p, rel=1e-12)
+    assert _norm_ppf(0.0) == -math.inf and _norm_ppf(1.0) == math.inf
+
+
+@pytest.mark.parametrize("method", ["bca", "percentile"])
+def test_mean_interval_covers_the_true_mean_about_95_percent(method):
+    """400 seeded replications of n = 30 normal draws: the 95 % interval holds the true
+    mean in about 95 % of them (the binomial sd over 400 is 1.1 %; bootstrap intervals of
+    a mean undercover slightly at small n, like the normal interval with the plug-in sd,
+    which covers 94.6 % here over 2000 replications), and the bootstrap and the normal
+    interval agree on the same data."""
+    rng = np.random.default_rng(2024)
+    hits = normal = 0
+    for r in range(400):
+        x = rng.normal(5.0, 2.0, 30)
+        iv = bootstrap_mean(x, n_boot=2000, method=method, seed=r)
+        hits += iv.contains(5.0)
+        normal += abs(x.mean() - 5.0) <= 1.959964 * x.std() / math.sqrt(30)
+        assert iv.lo <= iv.estimate <= iv.hi
+    assert 0.905 <= hits / 400 <= 0.98
+    assert abs(hits - normal) / 400 <= 0.025
+
+
+def test_paired_ratio_covers_the_true_ratio():
+    """Costs of a reference (lognormal) and a policy 10 % worse with per-episode noise:
+    the paired ratio of means covers the true ratio ~95 % of the time."""
+    rng = np.random.default_rng(7)
+    true = 1.1 * math.exp(0.5 * 0.1**2)  # E[x] / E[y] with x = 1.1 y exp(N(0, 0.1))
+    hits = 0
+    for r in range(400):
+        y = rng.lognormal(10.0, 0.5, 40)
+        x = 1.1 * y * np.exp(rng.normal(0.0, 0.1, 40))
+        hits += paired_ratio(x, y, n_boot=2000, seed=r).contains(true)
+    assert 0.91 <= hits / 400 <= 0.98
+
+
+def test_paired_interval_is_much_narrower_on_correlated_data():
+    """Episode difficulty shared by both policies cancels in the paired difference; the
+    unpaired interval carries it and is several times wider. Both cover the true 0.3."""
+    rng = np.random.default_rng(3)
+    difficulty = rng.normal(100.0, 20.0, 100)
+    ref = difficulty + rng.normal(0.0, 0.5, 100)
+    pol = difficulty + 0.3 + rng.normal(0.0, 0.5, 100)
+    p = paired_difference(pol, ref)
+    u = unpaired_difference(pol, ref)
+    assert p.estimate == pytest.approx(pol.mean() - ref.mean(), rel=1e-12)
+    assert u.estimate == pytest.approx(p.estimate, rel=1e-12)
+    assert p.width * 5 < u.width
+    assert p.contains(0.3) and u.contains(0.3)
+    assert p.lo > 0  # the paired test sees the 0.3 improvement; the unpaired one cannot
+    assert u.lo < 0
+
+
+def test_same_seed_same_interval_exactly():
+    rng = np.random.default_rng(11)
+    x, y = rng.exponential(3.0, 50), rng.exponential(3.0, 50)
+    for f, args in ((bootstrap_mean, (x,)), (paired_difference, (x, y)), (paired_ratio, (x, y)),
+                    (unpaired_difference, (x, y))):
+        a, b = f(*args, seed=5), f(*args, seed=5)
+        assert tuple(a) == tuple(b)
+        assert tuple(f(*args, seed=np.random.default_rng(5))) == tuple(a)  # a Generator works too
+        assert tuple(f(*args, seed=6)) != tuple(a)
+        assert a.n_boot == 10000 and a.method == "bca"
+
+
+def test_estimates_and_unpacking():
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    y = np.array([2.0, 2.0, 2.0, 4.0])
+    est, lo, hi = bootstrap_mean(x)
+    assert est == 2.5 and lo < est < hi
+    assert paired_ratio(x, y).estimate == pytest.approx(10.0 / 10.0)
+    assert paired_ratio(2 * y, y).estimate == 2.0
+    r = paired_ratio(2 * y, y)
+    assert (r.lo, r.hi) == (2.0, 2.0)  # no spread: every resample gives 2
+    assert bootstrap_mean(np.full(10, 7.0)).to_dict()["lo"] == 7.0
+
+
+def test_edge_cases_are_explicit():
+    one = bootstrap_mean([3.0])
+    assert one.estimate == 3.0 and math.isnan(one.lo) and math.isnan(one.hi) and one.method == "none"
+    assert one.to_dict()["lo"] is None
+    assert paired_difference([1.0], [2.0]).method == "none"
+    assert paired_ratio([1.0], [2.0]).estimate == 0.5
+    inf = bootstrap_mean([math.inf] * 4)  # min separation with one UAV
+    assert tuple(inf) == (math.inf, math.inf, math.inf) and inf.method == "degenerate"
+    assert inf.to_dict()["estimate"] == "inf"
+    d = paired_difference([math.inf] * 4, [math.inf] * 4)
+    assert d.method == "undefined" and math.isnan(d.estimate) and d.to_dict()["estimate"] is None
+    json.dumps([inf.to_dict(), d.to_dict(), one.to_dict(), bootstrap_mean([1.0, 2.0]).to_dict()])
+    with pytest.raises(InputError, match="empty"):
+        bootstrap_mean([])
+    with pytest.raises(InputError, match="NaN"):
+        bootstrap_mean([1.0, math.nan])
+    with pytest.raises(InputError, match="infinite"):
+        bootstrap_mean([1.0, math.inf])
+    with pytest.raises(InputError, match="infinite"):
+        bootstrap_mean([-math.inf, math.inf])
+    with pytest.raises(InputError, match="infinite"):
+        paired_difference([1.0, 2.0], [math.inf, math.inf])
+    with pytest.raises(InputError, match="same length"):
+        paired_difference([1.0, 2.0], [1.0])
+    with pytest.raises(InputError, match="one-dimensional"):
+        bootstrap_mean(np.ones((2, 2)))
+    with pytest.raises(InputError, match="numbers"):
+        bootstrap_mean(["a", "b"])
+    with pytest.raises(InputError, match="positive mean"):
+        paired_ratio([1.0, 2.0], [0.0, 0.0])
+    with pytest.raises(InputError, match="finite"):
+        paired_ratio([1.0, math.inf], [1.0, 1.0])
+    with pytest.raises(InputError, match="level"):
+        bootstrap_mean([1.0, 2.0], level=95)
+    with pytest.raises(InputError, match="n_boot"):
+        bootstrap_mean([1.0, 2.0], n_boot=10)
+    with pytest.raises(InputError, match="method"):
+        bootstrap_mean([1.0, 2.0], method="bc")
+
+
+def test_interval_dataclass():
+    iv = Interval(1.0, 0.5, 1.5, n=10, n_boot=100)
+    assert iv.width == 1.0 and iv.contains(1.5) and not iv.contains(1.6)
+    assert iv.to_dict() == {"estimate": 1.0, "lo": 0.5, "hi": 1.5, "level": 0.95, "n": 10, "method": "bca",
+                            "n_boot": 100}
