@@ -12,11 +12,14 @@ import pytest
 
 import uav_pursuit_env as U
 from uav_pursuit_env import UAVPursuitConfig, UAVPursuitCore
+from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.errors import InputError
 from uav_pursuit_env.rollout import suite_initial_states
 from uav_pursuit_env.safety import (
     Certificate,
     ManoeuvreLibrary,
+    _prove,
+    acceleration_support,
     actions_from_manoeuvres,
     cache_key,
     certificates_for_suite,
@@ -24,6 +27,8 @@ from uav_pursuit_env.safety import (
     certify_avoidable,
     certify_states,
     certify_suite,
+    heading_change_bound,
+    prove_unavoidable,
     read_certificates,
     summarise,
     write_certificates,
@@ -102,24 +107,91 @@ def test_start_in_collision_is_never_avoidable():
     assert not certify_avoidable(cfg, state=state).avoidable
 
 
-def test_imminent_head_on_is_refused_exhaustively_and_brute_force_agrees():
-    """Two UAVs 60 m apart closing at 50 m/s: no library manoeuvre escapes, the search says
-    it covered the whole library, and 20000 random per-step command sequences (not in the
-    library) do not escape either."""
+def test_imminent_head_on_is_proven_unavoidable_and_refused_by_the_library():
+    """Two UAVs 60 m apart closing at 50 m/s: the bound proves every controller collides;
+    without it the exhaustive search refuses having covered the whole library; and 20000
+    random per-step command sequences (not in the library) all collide within the proven
+    time."""
     cfg = UAVPursuitConfig(n_uavs=2)
     state = {"uav_pos": np.array([[0.0, 0.0], [60.0, 2.0]]), "uav_vel": np.array([[25.0, 0.0], [-25.0, 0.0]]),
              "target_pos": np.zeros(2)}
     c = certify_avoidable(cfg, state=state)
-    assert not c.avoidable and c.exhaustive and c.stage == "exhaustive" and not c.starts_in_collision
-    assert c.pair_candidates == c.joint_space == ManoeuvreLibrary().size() ** 2
-    assert c.min_separation <= c.separation_bound < cfg.collision_distance
+    assert not c.avoidable and c.proven_unavoidable and c.stage == "proven_unavoidable"
+    assert c.unavoidable_pair == [0, 1] and 0 < c.collision_within < 2.0
+    assert prove_unavoidable(cfg, state=state) == {"proven": True, "pair": [0, 1], "within": c.collision_within}
+    r = certify_avoidable(cfg, state=state, prove=False)
+    assert not r.avoidable and r.exhaustive and r.stage == "exhaustive" and not r.proven_unavoidable
+    assert r.pair_candidates == r.joint_space == ManoeuvreLibrary().size() ** 2
+    assert r.min_separation <= r.separation_bound < cfg.collision_distance
     E = 20000
     core = UAVPursuitCore(cfg.replace(evader="stationary"), num_envs=E, seed=0)
     core.reset(state=state)
     rng = np.random.default_rng(1)
-    for _ in range(6):
+    for _ in range(math.ceil(c.collision_within / cfg.dt)):
         core.step(rng.choice([-1.0, 1.0], (E, 2, 2)) * rng.uniform(0.5, 1.0, (E, 2, 2)))
     assert core.metrics()["min_separation"].max() < cfg.collision_distance
+
+
+def test_heading_change_bound_is_sound_and_tight():
+    """No feasible command turns the velocity by more than the bound in one step, and some
+    command comes within 1 % of it."""
+    for cfg in (UAVPursuitConfig(), UAVPursuitConfig(r_min=200.0, uy_max=3.0, uy_min=-1.0, v_min=15.0)):
+        rng = np.random.default_rng(0)
+        s = rng.uniform(cfg.v_min, cfg.v_max, 200000)
+        s[:5] = [cfg.v_min, cfg.v_max, math.sqrt(max(-cfg.uy_min, cfg.uy_max) * cfg.r_min), 25.0, 30.0]
+        s = np.clip(s, cfg.v_min, cfg.v_max)
+        a = rng.uniform(-1.2, 1.2, (200000, 2))
+        ub = dyn.project_body(dyn.action_to_body(a, cfg), s, cfg.dt, cfg)
+        turn = np.abs(np.arctan2(ub[:, 1] * cfg.dt, s + ub[:, 0] * cfg.dt))
+        bound = heading_change_bound(cfg)
+        assert turn.max() <= bound
+        assert turn.max() >= 0.99 * bound
+
+
+def test_acceleration_support_bounds_every_applied_acceleration():
+    """Run 4096 UAVs with random commands for 6 steps; every applied (global) acceleration
+    of step k, projected on 32 directions, stays under the support bound from the initial
+    heading and speed."""
+    cfg = UAVPursuitConfig(n_uavs=1, evader="stationary")
+    E, K = 4096, 6
+    core = UAVPursuitCore(cfg, num_envs=E, seed=2)
+    rng = np.random.default_rng(3)
+    phi0 = np.arctan2(core.vel[:, 0, 1], core.vel[:, 0, 0])
+    s0 = np.linalg.norm(core.vel[:, 0], axis=-1)
+    ang = np.arange(32) * (2 * np.pi / 32)
+    dirs = np.broadcast_to(np.stack((np.cos(ang), np.sin(ang)), -1), (E, 32, 2))
+    h = acceleration_support(cfg, phi0, s0, dirs, K)  # (E, 32, K)
+    slack = []
+    for k in range(K):
+        act = rng.choice([-1.0, -0.5, 0.5, 1.0], (E, 1, 2)) if k % 2 else np.sign(rng.normal(size=(E, 1, 2)))
+        core.step(act)
+        proj = (dirs * core.accel[:, 0, None, :]).sum(-1)  # (E, 32)
+        assert np.all(proj <= h[:, :, k] + 1e-9)
+        slack.append((h[:, :, k] - proj).min())
+    assert min(slack) < 0.05  # and the bound is nearly reached
+
+
+def test_proofs_never_contradict_certificates_and_random_controls_confirm_them():
+    """On 180 random starts (2-5 UAVs, some crowded): no start is both certified and proven
+    unavoidable, and from every proven start 4000 random command sequences collide within
+    the proven time."""
+    n_proven = 0
+    for n, half, seeds in ((2, 60.0, range(60)), (3, 80.0, range(60)), (5, 100.0, range(60))):
+        cfg = UAVPursuitConfig(n_uavs=n, uav_spawn_half_width=half)
+        certs = certify_suite(cfg, list(seeds), prove=False)
+        init = suite_initial_states(cfg, list(seeds))
+        ok, pair, within = _prove(cfg, init["uav_pos"], init["uav_vel"])
+        assert not any(c.avoidable and o for c, o in zip(certs, ok))
+        for e in np.where(ok)[0][:6]:
+            n_proven += 1
+            E = 4000
+            core = UAVPursuitCore(cfg.replace(evader="stationary"), num_envs=E, seed=int(e))
+            core.reset(state={k: v[e] for k, v in init.items()})
+            rng = np.random.default_rng(int(e))
+            for _ in range(max(1, math.ceil(within[e] / cfg.dt))):
+                core.step(rng.uniform(-1.0, 1.0, (E, n, 2)) * rng.choice([1.0, 3.0], (E, n, 1)))
+            assert core.metrics()["min_separation"].max() < cfg.collision_distance
+    assert n_proven >= 10
 
 
 def test_exhaustive_stage_agrees_with_brute_force_over_the_joint_library():
@@ -309,11 +381,21 @@ def test_suite_cache_roundtrip_and_staleness(tmp_path, monkeypatch):
     assert cache_key(cfg)["hash"] != cache_key(cfg, margin=1.0)["hash"]
 
 
+def test_module_docstring_examples():
+    import doctest
+
+    import uav_pursuit_env.safety as S
+
+    assert doctest.testmod(S).failed == 0
+
+
 def test_summary_counts():
     cfg = UAVPursuitConfig(n_uavs=5)
     certs = certify_suite(cfg, list(range(20)))
     s = summarise(certs)
+    assert s == summarise([c.to_dict() for c in certs])
     assert s["episodes"] == 20
     assert s["certified_avoidable"] + s["not_certified"] == 20
-    assert s["not_certified"] == s["starts_in_collision"] + s["not_certified_excl_start"]
-    assert s["starts_in_collision"] == sum(c.start_separation < cfg.collision_distance for c in certs)
+    assert s["not_certified"] == s["starts_in_collision"] + s["proven_unavoidable_excl_start"] + s["undecided"]
+    assert s["starts_in_collision"] == sum(c.start_separation < cfg.collision_distance for c in certs) > 0
+    assert s["proven_unavoidable_excl_start"] > 0

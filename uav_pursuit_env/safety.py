@@ -31,23 +31,34 @@ The search (all simulation on :class:`~uav_pursuit_env.core.UAVPursuitCore`, bat
        candidate (and per episode, for a suite): everyone straight; everyone the same
        manoeuvre; everyone turning away from the others' centroid, and away from the
        nearest neighbour, at each lateral level, longitudinal level and phase length;
-       ``random_samples`` uniform joint samples. Most starts are certified here.
-    3. *Exhaustive search over the library* for the rest. A pair's separation depends only
-       on the two UAVs' own manoeuvres (the dynamics are decoupled), so a 2-UAV core with
-       one env per (pair, manoeuvre of one, manoeuvre of the other) computes every pair's
-       forever-minimum for every combination (``N (N-1) / 2 * D ** 2`` envs instead of
-       ``D ** N``). Choosing one manoeuvre per UAV such that every pair's entry clears the
-       threshold is then a binary constraint-satisfaction problem, solved exactly by
-       backtracking with arc consistency (and bisection on the threshold to maximise the
-       smallest separation). The winning joint manoeuvre is then re-simulated on the
-       N-UAV core, and only that joint simulation is the proof.
+       ``random_samples`` uniform joint samples; then ``repair_rounds`` of coordinate
+       descent (each UAV in turn tries every manoeuvre, the others fixed). The best
+       smallest separation wins. Most starts are certified here.
+    3. *A proof of unavoidability* (:func:`prove_unavoidable`) for the rest: a sound
+       over-approximation of every feasible command sequence (not a library) shows that
+       some pair must come within ``collision_distance`` within a few steps whatever the
+       two UAVs do. Proven starts skip the next stage.
+    4. *Exhaustive search over the library* for what is left. A pair's separation depends
+       only on the two UAVs' own manoeuvres (the dynamics are decoupled), so a 2-UAV core
+       with one env per (pair, manoeuvre of one, manoeuvre of the other) computes every
+       pair's forever-minimum for every combination (``N (N-1) / 2 * D ** 2`` envs instead
+       of ``D ** N``; the most dangerous pair first, and the search stops as soon as the
+       pairs computed so far leave no joint choice). Choosing one manoeuvre per UAV such
+       that every pair's entry clears the threshold is then a binary constraint-satisfaction
+       problem, solved exactly by backtracking with arc consistency (and bisection on the
+       threshold to maximise the smallest separation). The winning joint manoeuvre is then
+       re-simulated on the N-UAV core, and only that joint simulation is the proof.
 
 What the verdict means
-    ``avoidable=True`` is a proof (by simulation with the env's own dynamics): the returned
-    ``actions`` escape. ``avoidable=False`` means **no manoeuvre in the library escaped**
-    (``exhaustive=True``: no member of the whole joint library does; ``False``: the search
-    budget ran out first). It is *not* a proof that the collision was unavoidable: a
-    controller outside the library (several command changes, feedback) might still escape.
+    * ``avoidable=True`` is a proof (by simulation with the env's own dynamics): the
+      returned ``actions`` escape.
+    * ``avoidable=False`` with ``proven_unavoidable=True``: every controller collides (a
+      start in collision, or the bound of stage 3).
+    * ``avoidable=False`` otherwise (*undecided*) means **no manoeuvre in the library
+      escaped** (``exhaustive=True``: no member of the whole joint library does; ``False``:
+      the search budget ran out first). It is *not* a proof that the collision was
+      unavoidable: a controller outside the library (several command changes, feedback)
+      might still escape.
     How much a finer library changes the verdict is measured by
     ``benchmarks/certify_library.py``.
 
@@ -59,11 +70,15 @@ Caching
     algorithm version) and a digest of every episode's initial state, and is recomputed
     when any of them changes.
 
-Typical use::
+Typical use:
 
-    from uav_pursuit_env.safety import certify_avoidable
-    cert = certify_avoidable(UAVPursuitConfig(n_uavs=5), seed=3)
-    cert.avoidable, cert.min_separation, cert.actions.shape   # (True, 61.2, (12, 5, 2))
+    >>> from uav_pursuit_env import UAVPursuitConfig
+    >>> from uav_pursuit_env.safety import certify_avoidable
+    >>> cert = certify_avoidable(UAVPursuitConfig(n_uavs=5), seed=3)
+    >>> cert.avoidable, round(cert.min_separation, 1), cert.actions.shape
+    (True, 37.2, (12, 5, 2))
+    >>> certify_avoidable(UAVPursuitConfig(n_uavs=5), seed=4).stage   # two UAVs 15.7 m apart
+    'start_collision'
 """
 
 from __future__ import annotations
@@ -263,7 +278,16 @@ class Certificate:
     collision; inf where not computed). The library's best lies in
     ``[min_separation, separation_bound]``."""
     stage: str = ""
-    """Which stage decided: ``single``, ``start_collision``, ``cheap``, ``exhaustive``."""
+    """Which stage decided: ``single``, ``start_collision``, ``cheap``, ``proven_unavoidable``,
+    ``exhaustive``."""
+    proven_unavoidable: bool = False
+    """Every controller collides (start in collision, or :func:`prove_unavoidable`'s
+    over-approximation of all feasible commands); stronger than a refusal by the library."""
+    unavoidable_pair: list | None = None
+    """``[i, j]``: the pair that must collide, when proven."""
+    collision_within: float | None = None
+    """Seconds by which that pair is certain to collide, when proven (0 for a start in
+    collision)."""
     manoeuvres: list | None = None
     """Per UAV ``[longitudinal, lateral, steps]`` of the certifying manoeuvre (compact form
     of ``actions``)."""
@@ -290,6 +314,9 @@ class Certificate:
             "starts_in_collision": bool(self.starts_in_collision),
             "exhaustive": bool(self.exhaustive),
             "stage": self.stage,
+            "proven_unavoidable": bool(self.proven_unavoidable),
+            "unavoidable_pair": self.unavoidable_pair,
+            "collision_within": self.collision_within,
             "manoeuvres": self.manoeuvres,
             "horizon": int(self.horizon),
             "candidates_tried": int(self.candidates_tried),
@@ -329,6 +356,9 @@ class Certificate:
             start_separation=num(d.get("start_separation", "inf")),
             separation_bound=num(d.get("separation_bound", "inf")),
             stage=str(d.get("stage", "")),
+            proven_unavoidable=bool(d.get("proven_unavoidable", False)),
+            unavoidable_pair=d.get("unavoidable_pair"),
+            collision_within=d.get("collision_within"),
             manoeuvres=man,
             seed=d.get("seed"),
             state={k: np.asarray(v, dtype=np.float64) for k, v in state.items()} if state else None,
@@ -368,9 +398,10 @@ def _sim_config(cfg: UAVPursuitConfig) -> UAVPursuitConfig:
     )
 
 
-def _future_min(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
-    """Per pair (…, P) closest approach over ``t >= 0`` of straight-line motion from
-    ``pos``, ``vel`` (…, N, 2): the minimum of ``|d + t w|``."""
+def closest_future_approach(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    """Per pair ``(i < j)``, in ``numpy.triu_indices`` order, the closest approach over
+    ``t >= 0`` if every UAV flies straight on from ``pos``, ``vel`` (…, N, 2): the minimum
+    of ``|d + t w|`` with ``d``, ``w`` the pair's relative position and velocity. (…, P)."""
     n = pos.shape[-2]
     i, j = np.triu_indices(n, 1)
     d = pos[..., j, :] - pos[..., i, :]
@@ -414,8 +445,160 @@ def _simulate(sim_cfg, pos, vel, cmd, steps) -> np.ndarray:
                     act[k == t] = 0.0
                 core.step(act)
             horizon_min = core.metrics()["min_separation"]
-            out[idx] = np.minimum(horizon_min, _future_min(core.pos, core.vel).min(-1))
+            out[idx] = np.minimum(horizon_min, closest_future_approach(core.pos, core.vel).min(-1))
     return out
+
+
+# ------------------------------------------------------------------------------------------
+# proof of unavoidability (a sound over-approximation of every controller, not a library)
+# ------------------------------------------------------------------------------------------
+def heading_change_bound(cfg: UAVPursuitConfig) -> float:
+    """The largest heading change of one step under any feasible command (rad).
+
+    In the body frame the new velocity is ``(s + u_lon dt, u_lat dt)``, so the turn is
+    ``atan(|u_lat| dt / (s + u_lon dt)) <= atan(g(s))`` with ``g(s) = min(L, s^2/r_min) dt /
+    (s + ux_min dt)`` (``L`` the larger lateral limit; ``s + ux_min dt > 0`` by the config's
+    no-reversing rule). ``g`` is smooth between its kink ``s = sqrt(L r_min)`` and the
+    stationary point ``s = -2 ux_min dt`` of ``s^2 / (s + c)``, so its maximum on
+    ``[v_min, v_max]`` is at one of those points or an end (a hair is added for rounding)."""
+    L = max(-cfg.uy_min, cfg.uy_max)
+    c = cfg.ux_min * cfg.dt
+    cands = [cfg.v_min, cfg.v_max, math.sqrt(L * cfg.r_min), -2.0 * c]
+    g = max(min(L, s * s / cfg.r_min) * cfg.dt / (s + c) for s in (min(max(x, cfg.v_min), cfg.v_max) for x in cands))
+    return math.atan(g) * (1.0 + 1e-9) + 1e-12
+
+
+def acceleration_support(cfg: UAVPursuitConfig, phi0, s0, dirs, steps: int) -> np.ndarray:
+    """Upper bounds on ``e . u`` over every feasible global acceleration ``u`` of a UAV
+    during each of its next ``steps`` steps, for unit directions ``e``.
+
+    ``phi0``, ``s0`` (…) are the UAV's heading and speed now, ``dirs`` (…, M, 2); returns
+    (…, M, steps). During step ``k`` the heading is within ``k * heading_change_bound`` of
+    ``phi0`` and the speed at most ``s_k = min(v_max, s0 + k dt |u|_max)``, so ``u`` lies in
+    the body box ``[ux_min, ux_max] x [max(uy_min, -s_k^2/r_min), min(uy_max, s_k^2/r_min)]``
+    rotated by such a heading (a superset of the feasible set). The bound is exact for that
+    superset: the largest of ``|b| cos(angle)`` over the box's corners ``b`` and the heading
+    interval."""
+    L = max(-cfg.uy_min, cfg.uy_max)
+    umax = math.hypot(max(-cfg.ux_min, cfg.ux_max), L)
+    k = np.arange(steps)
+    half = k * heading_change_bound(cfg)  # (K,)
+    smax = np.minimum(cfg.v_max, np.asarray(s0, dtype=float)[..., None] + cfg.dt * umax * k)  # (…, K)
+    turn = smax * smax / cfg.r_min
+    lo, hi = np.maximum(cfg.uy_min, -turn), np.minimum(cfg.uy_max, turn)
+    bx = np.broadcast_to(np.array([cfg.ux_min, cfg.ux_min, cfg.ux_max, cfg.ux_max]), (*smax.shape, 4))
+    by = np.stack((lo, hi, lo, hi), axis=-1)  # (…, K, 4)
+    rad, beta = np.hypot(bx, by), np.arctan2(by, bx)
+    th = np.arctan2(dirs[..., 1], dirs[..., 0])  # (…, M)
+    psi = np.asarray(phi0, dtype=float)[..., None, None, None] + beta[..., None, :, :] - th[..., None, None]
+    psi = np.abs((psi + np.pi) % (2.0 * np.pi) - np.pi)  # (…, M, K, 4), in [0, pi]
+    return (rad[..., None, :, :] * np.cos(np.maximum(psi - half[:, None], 0.0))).max(-1)
+
+
+def _prove(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, steps: int = 6, res: int = 50,
+           n_dir: int = 49, spread: float = 0.8, n_disc: int = 64):
+    """Batched :func:`prove_unavoidable`: ``(proven (E,), pair (E, 2), within (E,))``.
+
+    For each pair, ``d(t) = d0 + w0 t + D(t)`` with ``D(t) = int_0^t (t - tau) (u_j - u_i) dtau``
+    (exact for piecewise-constant accelerations), so along any unit ``e``,
+    ``e . d(t) <= U_e(t) = e . d0 + (e . w0) t + sum_k (h_j,k(e) + h_i,k(-e)) W_k(t)``, with
+    ``h`` from :func:`acceleration_support` and ``W_k(t) = int over step k within [0, t] of
+    (t - tau)`` (non-decreasing in ``t``). Two sound tests, on a time grid of ``res`` points
+    per step over ``steps`` steps:
+
+    * *crossing*: for ``e`` near the closing direction ``-w0`` with ``e . d0 >= 0``, if
+      ``U_e(t_c) <= 0`` then ``e . d`` vanishes at some ``tau <= t_c``, where
+      ``|d(tau)| = |n . d(tau)|`` (``n`` normal to ``e``) is at most
+      ``max(U_n, U_-n)`` over ``[0, t_c]``; if that is below ``collision_distance``, every
+      controller collides by ``t_c``;
+    * *disc*: if at some ``t`` the bounds ``U_u(t)`` over ``n_disc`` evenly spread ``u``
+      put the whole reachable set of ``d(t)`` inside the collision disc
+      (``max_u U_u(t) / cos(pi / n_disc) < collision_distance``).
+    A slack of 1e-6 m covers rounding (the speed clamp after each step only removes it)."""
+    E, N = pos.shape[0], pos.shape[1]
+    proven = np.zeros(E, dtype=bool)
+    pair = np.full((E, 2), -1, dtype=np.int64)
+    within = np.full(E, np.inf)
+    if N < 2 or E == 0:
+        return proven, pair, within
+    cd = cfg.collision_distance - 1e-6
+    i, j = np.triu_indices(N, 1)
+    d0, w0 = pos[:, j] - pos[:, i], vel[:, j] - vel[:, i]  # (E, P, 2)
+    phi = np.arctan2(vel[..., 1], vel[..., 0])
+    sp = np.hypot(vel[..., 0], vel[..., 1])
+    dt = cfg.dt
+    t = np.arange(1, steps * res + 1) * (dt / res)  # (T,)
+    a = np.arange(steps)[:, None] * dt
+    b = np.clip(t[None], a, a + dt)
+    W = np.where(t[None] > a, 0.5 * ((t[None] - a) ** 2 - (t[None] - b) ** 2), 0.0)  # (K, T)
+
+    def bound(u):  # (E, P, M, 2) -> U_u(t), (E, P, M, T)
+        h = acceleration_support(cfg, phi[:, j], sp[:, j], u, steps)  # (E, P, M, K)
+        h = h + acceleration_support(cfg, phi[:, i], sp[:, i], -u, steps)
+        lin = (u * d0[:, :, None]).sum(-1)[..., None] + (u * w0[:, :, None]).sum(-1)[..., None] * t
+        return lin + h @ W
+
+    # crossing test
+    ang = np.arctan2(-w0[..., 1], -w0[..., 0])[..., None] + np.linspace(-spread, spread, n_dir)
+    e = np.stack((np.cos(ang), np.sin(ang)), axis=-1)  # (E, P, M, 2)
+    nrm = np.stack((-e[..., 1], e[..., 0]), axis=-1)
+    Ue = bound(e)
+    hit = ((e * d0[:, :, None]).sum(-1) >= 0.0)[..., None] & (Ue <= 0.0)
+    first = np.where(hit.any(-1), hit.argmax(-1), -1)  # (E, P, M)
+    f = np.maximum(first, 0)[..., None]
+    # sup over [0, t_c] of U_n(t) = n.d0 + (n.w0) t + A_n(t), A_n >= 0 non-decreasing:
+    # at most U_n(t_c) + max(0, -(n.w0) t_c); likewise for -n
+    tc = t[np.maximum(first, 0)]
+    nw = (nrm * w0[:, :, None]).sum(-1) * tc
+    Un = np.take_along_axis(bound(nrm), f, -1)[..., 0] + np.maximum(0.0, -nw)
+    Um = np.take_along_axis(bound(-nrm), f, -1)[..., 0] + np.maximum(0.0, nw)
+    lat = np.maximum(Un, Um)
+    lat = np.where(first >= 0, lat, np.inf)
+    ok_cross = lat < cd  # (E, P, M)
+    # disc test
+    ang2 = np.arange(n_disc) * (2.0 * np.pi / n_disc)
+    u = np.broadcast_to(np.stack((np.cos(ang2), np.sin(ang2)), axis=-1), (*d0.shape[:2], n_disc, 2))
+    rmax = bound(u).max(2) / math.cos(math.pi / n_disc)  # (E, P, T)
+    ok_disc = rmax < cd
+    t_cross = np.where(ok_cross, tc, np.inf).min(-1)  # (E, P)
+    t_disc = np.where(ok_disc, t, np.inf).min(-1)
+    t_pair = np.minimum(t_cross, t_disc)
+    best = np.argmin(t_pair, axis=1)
+    within = t_pair[np.arange(E), best]
+    proven = np.isfinite(within)
+    pair = np.where(proven[:, None], np.stack((i[best], j[best]), axis=1), -1)
+    return proven, pair, within
+
+
+def prove_unavoidable(config: UAVPursuitConfig | dict | None = None, state: dict | None = None,
+                      seed: int | None = None, max_steps: int = 6) -> dict:
+    """Try to prove that **every** controller collides from an initial state (the state,
+    or the one ``reset(seed=seed)`` gives): some pair is so close and fast that, whatever
+    both UAVs do within the acceleration box, turn-radius and speed limits, they come
+    within ``collision_distance`` in the next ``max_steps`` steps (tests in ``_prove``).
+
+    Returns ``{"proven": bool, "pair": [i, j] or None, "within": seconds or None}``;
+    ``proven=False`` decides nothing (the bound is conservative). Starts already in
+    collision are proven with ``within=0``."""
+    cfg = resolve_config(config)
+    if state is not None and seed is not None:
+        raise InputError("give either state or seed, not both")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
+        raise InputError(f"max_steps must be a positive int, got {max_steps!r}")
+    st = _initial_states(cfg, [seed]) if state is None else _check_states(cfg, state)
+    if st["uav_pos"].shape[0] != 1:
+        raise InputError("prove_unavoidable takes one state")
+    pos, vel = st["uav_pos"], st["uav_vel"]
+    if cfg.n_uavs > 1:
+        dist = _pair_distances(pos)[0]
+        if dist.min() < cfg.collision_distance:
+            i, j = np.triu_indices(cfg.n_uavs, 1)
+            k = int(np.argmin(dist))
+            return {"proven": True, "pair": [int(i[k]), int(j[k])], "within": 0.0}
+    proven, pair, within = _prove(cfg, pos, vel, steps=int(max_steps))
+    if not proven[0]:
+        return {"proven": False, "pair": None, "within": None}
+    return {"proven": True, "pair": [int(pair[0, 0]), int(pair[0, 1])], "within": float(within[0])}
 
 
 # ------------------------------------------------------------------------------------------
@@ -596,9 +779,12 @@ def certify_states(
     horizon: int | None = None,
     margin: float = 1e-6,
     seeds: Sequence[int | None] | None = None,
+    prove: bool = True,
 ) -> list[Certificate]:
     """Certificates for a batch of initial states ``(E, …)`` (the keys of
-    ``UAVPursuitCore.reset(state=...)``), searched together on shared cores."""
+    ``UAVPursuitCore.reset(state=...)``), searched together on shared cores. With
+    ``prove``, starts the cheap stage does not certify are first tried by
+    :func:`prove_unavoidable` and skip the exhaustive stage when proven."""
     t_start = time.perf_counter()
     cfg = resolve_config(config)
     lib = DEFAULT_LIBRARY if library is None else library
@@ -628,6 +814,9 @@ def certify_states(
     stage = [""] * E
     exhaustive = np.zeros(E, dtype=bool)
     bound = np.full(E, np.inf)
+    proven = np.zeros(E, dtype=bool)
+    upair: list[list[int] | None] = [None] * E
+    within: list[float | None] = [None] * E
 
     def finish() -> list[Certificate]:
         secs = (time.perf_counter() - t_start) / max(E, 1)
@@ -646,7 +835,8 @@ def certify_states(
                     candidates_tried=int(tried[e]), library=libd, pair_candidates=int(pair_tried[e]),
                     joint_space=int(D) ** N, exhaustive=bool(ok or exhaustive[e]),
                     starts_in_collision=bool(start_sep[e] < cd), start_separation=float(start_sep[e]),
-                    separation_bound=float(bound[e]),
+                    separation_bound=float(bound[e]), proven_unavoidable=bool(proven[e]),
+                    unavoidable_pair=upair[e], collision_within=within[e],
                     stage=stage[e], manoeuvres=man, seed=seeds[e],
                     state={k: v[e].copy() for k, v in st.items()}, collision_distance=cd,
                     margin=float(margin), seconds=secs,
@@ -663,8 +853,11 @@ def certify_states(
     best[hit] = start_sep[hit]
     bound[hit] = start_sep[hit]
     exhaustive[hit] = True
+    iu, ju = np.triu_indices(N, 1)
     for e in np.where(hit)[0]:
         stage[e] = "start_collision"
+        k = int(np.argmin(_pair_distances(pos0[e])))
+        proven[e], upair[e], within[e] = True, [int(iu[k]), int(ju[k])], 0.0
     todo = np.where(~hit)[0]
 
     # --- stage 1: structured and sampled joint candidates, all episodes in one core ------
@@ -699,9 +892,20 @@ def certify_states(
                 best_assign[up, n] = pick[better]
         todo = np.where(~hit & (best < thr))[0]
 
+    # --- a proof that every controller collides settles the rest without a search --------
+    if prove and len(todo):
+        ok, pr_pair, pr_within = _prove(cfg, pos0[todo], vel0[todo])
+        for e, o, pp, w in zip(todo, ok, pr_pair, pr_within):
+            if o:
+                stage[e] = "proven_unavoidable"
+                proven[e], upair[e], within[e] = True, [int(pp[0]), int(pp[1])], float(w)
+                exhaustive[e] = True
+                bound[e] = min(bound[e], cd)
+        todo = todo[~ok]
+
     # --- stage 2: exhaustive over the library via pair tables + constraint solving -------
     pair_cfg = sim_cfg.replace(n_uavs=2)
-    pairs = np.stack(np.triu_indices(N, 1), axis=1)  # (P, 2), the order of _future_min
+    pairs = np.stack(np.triu_indices(N, 1), axis=1)  # (P, 2), the order of closest_future_approach
     P = len(pairs)
     m2 = np.stack(np.divmod(np.arange(D * D), D), axis=1)  # (D*D, 2): manoeuvre of i, of j
     for e in todo:
@@ -712,7 +916,7 @@ def certify_states(
         tables = np.full((P, D, D), np.inf)
         csp = _CSP(tables, N, lib.max_nodes)
         refused = False
-        for p in np.argsort(_future_min(pos0[e], vel0[e]), kind="stable"):
+        for p in np.argsort(closest_future_approach(pos0[e], vel0[e]), kind="stable"):
             # one 2-UAV env per (manoeuvre of the pair's first UAV, manoeuvre of its second)
             pv = pos0[e][pairs[p]][None].repeat(D * D, axis=0)
             vv = vel0[e][pairs[p]][None].repeat(D * D, axis=0)
@@ -751,6 +955,7 @@ def certify_avoidable(
     horizon: int | None = None,
     library: ManoeuvreLibrary | None = None,
     margin: float = 1e-6,
+    prove: bool = True,
 ) -> Certificate:
     """Whether the whole team had a collision-free way out of an initial state.
 
@@ -776,7 +981,7 @@ def certify_avoidable(
         state = _check_states(cfg, state)
         if state["uav_pos"].shape[0] != 1:
             raise InputError("certify_avoidable takes one state; use certify_states for a batch")
-    return certify_states(cfg, state, library, horizon, margin, seeds=[seed])[0]
+    return certify_states(cfg, state, library, horizon, margin, seeds=[seed], prove=prove)[0]
 
 
 def _initial_states(cfg: UAVPursuitConfig, seeds: Sequence[int | None]) -> dict:
@@ -808,20 +1013,21 @@ def certify_suite(
     library: ManoeuvreLibrary | None = None,
     horizon: int | None = None,
     margin: float = 1e-6,
+    prove: bool = True,
 ) -> list[Certificate]:
     """:func:`certify_avoidable` for every seed of a suite (episode ``k`` starts where
     ``reset(seed=seeds[k])`` does, as in :func:`uav_pursuit_env.rollout.suite_initial_states`),
     all searched together on shared batched cores."""
     cfg = resolve_config(config)
     seeds = _check_seeds(seeds)
-    return certify_states(cfg, _initial_states(cfg, seeds), library, horizon, margin, seeds=seeds)
+    return certify_states(cfg, _initial_states(cfg, seeds), library, horizon, margin, seeds=seeds, prove=prove)
 
 
 # ------------------------------------------------------------------------------------------
 # suites: summaries and the cache file
 # ------------------------------------------------------------------------------------------
 def cache_key(config: UAVPursuitConfig | dict | None, library: ManoeuvreLibrary | None = None,
-              horizon: int | None = None, margin: float = 1e-6) -> dict[str, Any]:
+              horizon: int | None = None, margin: float = 1e-6, prove: bool = True) -> dict[str, Any]:
     """Everything a suite's verdicts depend on, and its SHA-256 ``hash``."""
     cfg = resolve_config(config)
     lib = DEFAULT_LIBRARY if library is None else library
@@ -832,24 +1038,31 @@ def cache_key(config: UAVPursuitConfig | dict | None, library: ManoeuvreLibrary 
         "library": lib.to_dict(),
         "horizon": horizon,
         "margin": float(margin),
+        "prove": bool(prove),
     }
     text = json.dumps(key, sort_keys=True, default=str)
     return {**key, "hash": hashlib.sha256(text.encode()).hexdigest()[:16]}
 
 
-def summarise(certs: Sequence[Certificate]) -> dict[str, Any]:
-    """Counts over a suite: episodes, certified avoidable, starting in collision, not
-    certified (of which exhaustively refused), and the search's wall time."""
-    av = sum(c.avoidable for c in certs)
-    start = sum(c.starts_in_collision for c in certs)
+def summarise(certs: Sequence[Certificate | dict]) -> dict[str, Any]:
+    """Counts over a suite (certificates or their dicts): episodes; certified avoidable;
+    not certified, split into starting in collision, proven unavoidable otherwise, and
+    undecided (refused by the library, of which ``undecided_exhaustive`` over the whole
+    joint library); and the search's wall time."""
+    ds = [c.to_dict() if isinstance(c, Certificate) else c for c in certs]
+    av = sum(d["avoidable"] for d in ds)
+    start = sum(d["starts_in_collision"] for d in ds)
+    proven = sum(d.get("proven_unavoidable", False) and not d["starts_in_collision"] for d in ds)
+    undecided = [d for d in ds if not d["avoidable"] and not d.get("proven_unavoidable", False)]
     return {
-        "episodes": len(certs),
+        "episodes": len(ds),
         "certified_avoidable": av,
+        "not_certified": len(ds) - av,
         "starts_in_collision": start,
-        "not_certified": len(certs) - av,
-        "not_certified_excl_start": len(certs) - av - start,
-        "not_certified_exhaustive": sum((not c.avoidable) and c.exhaustive for c in certs),
-        "seconds": round(sum(c.seconds for c in certs), 3),
+        "proven_unavoidable_excl_start": proven,
+        "undecided": len(undecided),
+        "undecided_exhaustive": sum(d["exhaustive"] for d in undecided),
+        "seconds": round(sum(d.get("seconds", 0.0) for d in ds), 3),
     }
 
 
@@ -867,21 +1080,24 @@ def write_certificates(
     horizon: int | None = None,
     margin: float = 1e-6,
     suite: str | None = None,
+    prove: bool = True,
 ) -> Path:
     """Write a suite's certificates (keyed by seed) with the cache key and a summary.
 
     Format (``"format": "uav_pursuit.certificates/1"``)::
 
         {"format", "suite", "key": {algorithm_version, config, library, horizon, margin,
-         hash}, "summary": summarise(...), "certificates": {"<seed>": Certificate.to_dict()}}
-    """
+         prove, hash}, "summary": summarise(...), "certificates": {"<seed>": Certificate.to_dict()}}
+
+    ``config`` keeps only the fields that can change a verdict; ``prove`` must be what the
+    certificates were computed with."""
     for c in certs:
         if c.seed is None:
             raise InputError("only certificates of seeded episodes can be stored by seed")
     doc = {
         "format": CACHE_FORMAT,
         "suite": suite,
-        "key": cache_key(config, library, horizon, margin),
+        "key": cache_key(config, library, horizon, margin, prove),
         "summary": summarise(certs),
         "certificates": {str(c.seed): c.to_dict() for c in certs},
     }
@@ -899,6 +1115,7 @@ def read_certificates(
     library: ManoeuvreLibrary | None = None,
     horizon: int | None = None,
     margin: float = 1e-6,
+    prove: bool = True,
 ) -> dict[int, dict] | None:
     """The stored certificates (dicts keyed by seed) if ``path`` holds a valid cache for
     exactly this key and covers every seed with the same initial state; ``None`` if it is
@@ -914,7 +1131,7 @@ def read_certificates(
         raise InputError(f"{p} is not a certificates file (format {CACHE_FORMAT!r})")
     cfg = resolve_config(config)
     seeds = _check_seeds(seeds)
-    if doc.get("key", {}).get("hash") != cache_key(cfg, library, horizon, margin)["hash"]:
+    if doc.get("key", {}).get("hash") != cache_key(cfg, library, horizon, margin, prove)["hash"]:
         return None
     stored = doc["certificates"]
     if any(str(s) not in stored for s in seeds):
@@ -937,6 +1154,7 @@ def certificates_for_suite(
     horizon: int | None = None,
     margin: float = 1e-6,
     suite: str | None = None,
+    prove: bool = True,
 ) -> dict[int, dict]:
     """Certificates of a suite as JSON-ready dicts keyed by seed, read from ``cache`` when
     it is valid for this config, library, horizon and margin, else computed (and written
@@ -944,10 +1162,10 @@ def certificates_for_suite(
     cfg = resolve_config(config)
     seeds = _check_seeds(seeds)
     if cache is not None:
-        got = read_certificates(cache, cfg, seeds, library, horizon, margin)
+        got = read_certificates(cache, cfg, seeds, library, horizon, margin, prove)
         if got is not None:
             return got
-    certs = certify_suite(cfg, seeds, library, horizon, margin)
+    certs = certify_suite(cfg, seeds, library, horizon, margin, prove=prove)
     if cache is not None:
-        write_certificates(cache, cfg, certs, library, horizon, margin, suite=suite)
+        write_certificates(cache, cfg, certs, library, horizon, margin, suite=suite, prove=prove)
     return {c.seed: c.to_dict() for c in certs}
