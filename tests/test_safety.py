@@ -399,3 +399,24 @@ def test_summary_counts():
     assert s["not_certified"] == s["starts_in_collision"] + s["proven_unavoidable_excl_start"] + s["undecided"]
     assert s["starts_in_collision"] == sum(c.start_separation < cfg.collision_distance for c in certs) > 0
     assert s["proven_unavoidable_excl_start"] > 0
+
+
+def test_bundled_suite_certificates_are_current():
+    """The committed ``training/suites/<name>.certificates.json`` match the current code
+    (cache key and every initial state), and re-certifying a few episodes agrees; if this
+    fails, regenerate them: ``python benchmarks/certify_library.py --write-cache``."""
+    from pathlib import Path
+
+    suites = Path(__file__).resolve().parent.parent / "training" / "suites"
+    files = sorted(suites.glob("*.certificates.json"))
+    if not files:
+        pytest.skip("no bundled certificates")
+    for f in files:
+        suite = json.loads((suites / f.name.replace(".certificates.json", ".json")).read_text())
+        cfg = UAVPursuitConfig(**suite["env"])
+        stored = read_certificates(f, cfg, suite["seeds"])
+        assert stored is not None, f"{f.name} is stale"
+        check = suite["seeds"][:3]
+        for c in certify_suite(cfg, check):
+            assert stored[c.seed]["avoidable"] == c.avoidable
+            assert stored[c.seed]["min_separation"] == pytest.approx(c.min_separation, rel=1e-12)
