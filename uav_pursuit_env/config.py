@@ -1,8 +1,16 @@
 """One validated, frozen configuration for the whole project.
 
-Every default is the paper's value where the paper gives one (NOTES §1). The fields the
-paper is silent on (simulation step, episode length, reward, observation scales) are
-documented beside each field and in ``uav_pursuit_env.env``'s module docstring.
+Every default is the paper's value where the paper gives one (docs/paper-notes.md §1).
+The fields the paper is silent on (simulation step, episode length, reward, observation
+scales) are documented beside each field; :func:`field_docs` reads those attribute
+docstrings, so the env's doc page (:mod:`uav_pursuit_env.env`) lists them without a copy.
+
+Bad values raise :class:`~uav_pursuit_env.errors.ConfigError` (a ``ValueError``) naming
+the field, values of the wrong type :class:`~uav_pursuit_env.errors.ConfigTypeError` (also
+a ``TypeError``), unknown keys :class:`~uav_pursuit_env.errors.UnknownConfigKeyError` (also
+a ``TypeError``). ``scenario`` and ``evader`` are validated against the tables of
+:mod:`uav_pursuit_env.registry` (:data:`SCENARIOS`, :data:`EVADER_MODES`), including the
+checks each mode registers (``head_on`` needs two UAVs).
 
 >>> cfg = UAVPursuitConfig(n_uavs=5)
 >>> UAVPursuitConfig.from_json(cfg.to_json()) == cfg
@@ -11,23 +19,32 @@ True
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
 import math
+import textwrap
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-EVADER_MODES = ("worst_case", "random_heading", "stationary_then_dash", "stationary", "agent")
-SCENARIOS = ("random", "head_on", "ring")
+from . import evaders as _evaders  # noqa: F401  (registers the built-in evader modes)
+from . import scenarios as _scenarios  # noqa: F401  (registers the built-in scenarios)
+from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError, require
+from .registry import EVADER_MODES, SCENARIOS
+
+__all__ = ["EVADER_MODES", "SCENARIOS", "UAVPursuitConfig", "field_docs", "resolve_config"]
 
 
 @dataclass(frozen=True)
 class UAVPursuitConfig:
     """Configuration of the UAV pursuit environment (SI units: m, s, m/s, m/s²).
 
-    Construct with keywords; unknown keys raise ``TypeError``, impossible values raise
-    ``ValueError`` naming the field. Use :meth:`replace` to derive a modified copy.
+    Construct with keywords; unknown keys raise ``UnknownConfigKeyError``, values of the
+    wrong type ``ConfigTypeError`` (both ``TypeError``), impossible values ``ConfigError``
+    (a ``ValueError``) naming the field. Use :meth:`replace` to derive a modified copy.
     """
 
     # --- team -------------------------------------------------------------------------
@@ -58,20 +75,20 @@ class UAVPursuitConfig:
     w_max: float = 60.0 / 3.6
     """Maximum target speed, m/s (60 km/h)."""
     evader: str = "worst_case"
-    """Evader mode: one of ``EVADER_MODES``."""
+    """Evader mode: one of ``EVADER_MODES`` (:mod:`uav_pursuit_env.registry`)."""
 
     # --- time -----------------------------------------------------------------------------
     horizon_dt: float = 2.0
     """Controller interval ``Dt`` of the worst-case cost ([11] uses 2 s)."""
     dt: float = 2.0
     """Simulation step, s. Defaults to ``horizon_dt`` so the env's per-step feasible set
-    is exactly the tracker's (NOTES §2)."""
+    is exactly the tracker's (docs/paper-notes.md §2)."""
     max_cycles: int = 100
     """Episode length in steps (default 100 steps = 200 s); reaching it is a truncation."""
 
     # --- scenario -------------------------------------------------------------------------
     scenario: str = "random"
-    """Initial-state generator: one of ``SCENARIOS``."""
+    """Initial-state generator: one of ``SCENARIOS`` (:mod:`uav_pursuit_env.registry`)."""
     init_speed: float = 25.0
     """Initial UAV speed, m/s (paper: 90 km/h)."""
     uav_spawn_half_width: float = 100.0
@@ -116,28 +133,37 @@ class UAVPursuitConfig:
     """Half width (m) of the rendered view, centred on the target."""
 
     # ------------------------------------------------------------------------------------
+    def __new__(cls, *args: Any, **kwargs: Any) -> UAVPursuitConfig:
+        # unknown keyword arguments: the project's error (the dataclass __init__ would raise
+        # a bare TypeError)
+        unknown = sorted(set(kwargs) - _FIELD_SET)
+        if unknown:
+            raise UnknownConfigKeyError(f"unknown config keys: {unknown}; valid keys are {list(cls.field_names())}")
+        return super().__new__(cls)
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             val = getattr(self, f.name)
             if f.type in ("int", int):
                 if isinstance(val, bool) or not isinstance(val, int | float) or val != int(val):
-                    raise TypeError(f"{f.name} must be an int, got {val!r}")
+                    raise ConfigTypeError(f"{f.name} must be an int, got {val!r}")
                 object.__setattr__(self, f.name, int(val))
             elif f.type in ("float", float):
                 if isinstance(val, bool) or not isinstance(val, int | float):
-                    raise TypeError(f"{f.name} must be a number, got {val!r}")
+                    raise ConfigTypeError(f"{f.name} must be a number, got {val!r}")
                 if math.isnan(val) or (math.isinf(val) and f.name != "sensing_range"):
-                    raise ValueError(f"{f.name} must be finite, got {val!r}")
+                    raise ConfigError(f"{f.name} must be finite, got {val!r}")
                 object.__setattr__(self, f.name, float(val))
             elif f.type in ("bool", bool):
                 if not isinstance(val, bool):
-                    raise TypeError(f"{f.name} must be a bool, got {val!r}")
+                    raise ConfigTypeError(f"{f.name} must be a bool, got {val!r}")
+            elif f.type in ("str", str) and not isinstance(val, str):
+                raise ConfigTypeError(f"{f.name} must be a str, got {val!r}")
         self._validate()
 
     def _validate(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
-            if not cond:
-                raise ValueError(f"{name}: {msg} (got {getattr(self, name)!r})")
+            require(self, cond, name, msg)
 
         need(self.n_uavs >= 1, "n_uavs", "must be >= 1")
         need(self.k_neighbors >= 0, "k_neighbors", "must be >= 0")
@@ -148,24 +174,28 @@ class UAVPursuitConfig:
         need(self.ux_min <= 0 <= self.ux_max, "ux_min", "need ux_min <= 0 <= ux_max")
         need(self.uy_min <= 0 <= self.uy_max, "uy_min", "need uy_min <= 0 <= uy_max")
         need(self.w_max >= 0, "w_max", "must be >= 0")
-        need(self.evader in EVADER_MODES, "evader", f"must be one of {EVADER_MODES}")
+        need(self.evader in EVADER_MODES, "evader", f"must be one of {EVADER_MODES.names()}")
         need(self.horizon_dt > 0, "horizon_dt", "must be > 0")
         need(self.dt > 0, "dt", "must be > 0")
         need(self.max_cycles >= 1, "max_cycles", "must be >= 1")
         # With this, the body-frame speed constraint never admits flying backwards, so the
-        # feasible set is exactly box ∩ annulus (NOTES §2); see dynamics.project_body.
+        # feasible set is exactly box ∩ annulus (docs/paper-notes.md §2); see
+        # dynamics.project_body.
         need(
             -self.ux_min * max(self.dt, self.horizon_dt) < self.v_min,
             "ux_min",
             "ux_min * max(dt, horizon_dt) must be > -v_min (no reversing within a step)",
         )
-        need(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS}")
+        need(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS.names()}")
         need(
             self.v_min <= self.init_speed <= self.v_max,
             "init_speed",
             f"must lie in [v_min, v_max] = [{self.v_min}, {self.v_max}]",
         )
-        need(self.scenario != "head_on" or self.n_uavs == 2, "n_uavs", "head_on needs 2")
+        # the checks each mode registered with itself (e.g. head_on needs n_uavs == 2)
+        for entry in (SCENARIOS[self.scenario], EVADER_MODES[self.evader]):
+            if entry.validate is not None:
+                entry.validate(self)
         for name in ("uav_spawn_half_width", "target_spawn_half_width"):
             need(getattr(self, name) >= 0, name, "must be >= 0")
         for name in ("head_on_distance", "ring_radius", "reward_distance_scale"):
@@ -187,7 +217,8 @@ class UAVPursuitConfig:
 
     @property
     def agent_target(self) -> bool:
-        return self.evader == "agent"
+        """Whether the evader mode makes the target a learning agent (``evader="agent"``)."""
+        return EVADER_MODES[self.evader].agent
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -195,14 +226,10 @@ class UAVPursuitConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None = None, **overrides: Any) -> UAVPursuitConfig:
-        """Build from a mapping; unknown keys raise ``TypeError`` listing them."""
-        merged = {**(data or {}), **overrides}
-        unknown = sorted(set(merged) - set(cls.field_names()))
-        if unknown:
-            raise TypeError(
-                f"unknown config keys: {unknown}; valid keys are {list(cls.field_names())}"
-            )
-        return cls(**merged)
+        """Build from a mapping; unknown keys raise ``UnknownConfigKeyError`` listing them."""
+        if data is not None and not isinstance(data, dict):
+            raise ConfigTypeError(f"config data must be a dict, got {type(data).__name__}")
+        return cls(**{**(data or {}), **overrides})
 
     def replace(self, **overrides: Any) -> UAVPursuitConfig:
         """A copy with ``overrides`` applied (validated, unknown keys raise)."""
@@ -234,4 +261,45 @@ def resolve_config(config: UAVPursuitConfig | dict | None = None, **overrides: A
         return config.replace(**overrides) if overrides else config
     if isinstance(config, dict):
         return UAVPursuitConfig.from_dict(config, **overrides)
-    raise TypeError(f"config must be a UAVPursuitConfig, a dict or None, not {type(config)}")
+    raise ConfigTypeError(f"config must be a UAVPursuitConfig, a dict or None, not {type(config)}")
+
+
+_FIELD_SET = frozenset(UAVPursuitConfig.field_names())
+
+
+class FieldDoc(NamedTuple):
+    """One config field as documented in this module's source."""
+
+    name: str
+    type: str
+    default: Any
+    section: str  # the ``# --- section ---`` comment above it
+    doc: str  # its attribute docstring, whitespace-normalised
+
+
+@cache
+def field_docs() -> tuple[FieldDoc, ...]:
+    """Every field of :class:`UAVPursuitConfig`, in order, with its attribute docstring
+    (parsed from the source with :mod:`ast`; the docs cannot drift from the class)."""
+    try:
+        src = textwrap.dedent(inspect.getsource(UAVPursuitConfig))
+    except (OSError, TypeError):  # pragma: no cover - no source shipped
+        src = ""
+    lines = src.splitlines()
+    docs: dict[str, tuple[str, str]] = {}
+    body = ast.parse(src).body[0].body if src else []
+    for node, nxt in zip(body, [*body[1:], None]):
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        doc = ""
+        if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+            doc = " ".join(nxt.value.value.split())
+        section = ""
+        for line in reversed(lines[: node.lineno - 1]):
+            t = line.strip()
+            if t.startswith("# ---"):
+                section = t.strip("# -").split("(")[0].strip()
+                break
+        docs[node.target.id] = (section, doc)
+    fields = dataclasses.fields(UAVPursuitConfig)
+    return tuple(FieldDoc(f.name, str(f.type), f.default, *docs.get(f.name, ("", ""))) for f in fields)

@@ -3,7 +3,8 @@ command line's ``main`` turns them into a one-line ``error: ...`` and a non-zero
 
 * :class:`ConfigError` (a ``ValueError``): an invalid configuration value or combination;
   :class:`UnknownConfigKeyError` (also a ``TypeError``, as for a wrong keyword argument)
-  for keys that are not config fields.
+  for keys that are not config fields; :class:`ConfigTypeError` (also a ``TypeError``)
+  for a field given a value of the wrong type (``n_uavs=2.5``, ``evader=3``).
 * :class:`InputError` (a ``ValueError``): a bad argument, file or state given by the user
   (a missing checkpoint, a malformed suite, a wrong observation shape).
 """
@@ -23,5 +24,16 @@ class UnknownConfigKeyError(ConfigError, TypeError):
     """Keys that are not fields of the configuration."""
 
 
+class ConfigTypeError(ConfigError, TypeError):
+    """A configuration field given a value of the wrong type."""
+
+
 class InputError(UAVPursuitError, ValueError):
     """A bad user-given input: argument, file, model, suite or state."""
+
+
+def require(obj, cond: bool, name: str, msg: str) -> None:
+    """Raise :class:`ConfigError` ``"<name>: <msg> (got <value>)"`` unless ``cond``; the
+    value is ``obj.<name>``. The one message format of every config check."""
+    if not cond:
+        raise ConfigError(f"{name}: {msg} (got {getattr(obj, name)!r})")

@@ -1,0 +1,183 @@
+"""Plug points: the tables of scenarios (initial states) and evader modes.
+
+:class:`~uav_pursuit_env.config.UAVPursuitConfig` validates ``scenario`` and ``evader``
+against these tables, the core calls the registered functions, and the env's doc page
+lists them (from the functions' docstrings). This module needs only the standard library;
+the built-in entries live in :mod:`uav_pursuit_env.scenarios` and
+:mod:`uav_pursuit_env.evaders` (registered when :mod:`uav_pursuit_env.config` is imported).
+
+Adding a scenario
+-----------------
+One function ``(rng, cfg, n) -> state``, registered by name::
+
+    import numpy as np
+    from uav_pursuit_env.registry import register_scenario
+    from uav_pursuit_env.errors import require
+
+    @register_scenario("line", validate=lambda cfg: require(cfg, cfg.n_uavs >= 2, "n_uavs", "line needs >= 2"))
+    def line(rng, cfg, n):
+        \"\"\"UAVs abreast on the x axis 100 m apart, heading +y; target 1 km ahead.\"\"\"
+        N = cfg.n_uavs
+        x = 100.0 * (np.arange(N) - 0.5 * (N - 1))
+        pos = np.broadcast_to(np.stack((x, np.zeros(N)), -1), (n, N, 2)).copy()
+        vel = np.broadcast_to(np.array([0.0, cfg.init_speed]), (n, N, 2)).copy()
+        return {"uav_pos": pos, "uav_vel": vel, "target_pos": np.tile([0.0, 1000.0], (n, 1))}
+
+* ``rng`` is the core's ``numpy.random.Generator``: draw every random number from it, in
+  a fixed order (seeded episodes are then reproducible);
+* return float arrays ``uav_pos``, ``uav_vel`` ``(n, N, 2)`` and ``target_pos`` ``(n, 2)``,
+  optionally ``target_vel`` ``(n, 2)`` (default 0); the core checks shapes, finiteness and
+  the speed limits and names the scenario in its error;
+* ``validate(cfg)`` (optional) raises :class:`~uav_pursuit_env.errors.ConfigError` for
+  configs the scenario cannot serve (use :func:`~uav_pursuit_env.errors.require`), so a
+  bad combination fails when the config is built;
+* the docstring's first paragraph is the scenario's entry in the env's doc page.
+
+A built-in scenario goes into :mod:`uav_pursuit_env.scenarios`; its test draws a few
+states through ``UAVPursuitCore(cfg.replace(scenario=name)).sample_scenario(n)`` and checks
+the geometry it promises. Nothing else changes: config validation, the core and the docs
+read the table.
+
+Adding an evader mode
+---------------------
+One function ``(core, rng, target_actions) -> w``, the target's velocity ``(E, 2)`` for the
+coming step (global frame, m/s, ``|w| <= w_max``), registered by name::
+
+    @register_evader("circle")
+    def circle(core, rng, target_actions):
+        \"\"\"Drives a circle at ``w_max``, one full turn per episode.\"\"\"
+        th = 2 * np.pi * core.steps / core.cfg.max_cycles
+        return core.cfg.w_max * np.stack((np.cos(th), np.sin(th)), axis=-1)
+
+``core`` is the :class:`~uav_pursuit_env.core.UAVPursuitCore` *before* the step (read
+``cfg``, ``E``, ``N``, ``steps``, ``pos``, ``vel``, ``tpos``, ``tvel``; do not write);
+``rng`` its generator; ``target_actions`` the validated ``(E, 2)`` actions of the
+``target`` agent when the mode is registered with ``agent=True`` (the env then adds that
+agent), else ``None``. The core checks the shape and ``|w| <= w_max``. The velocity is
+held for the step; the UAVs' commands of the same step are not available to it — the
+only mode that reacts to them, ``worst_case``, is the closed form compiled into the step
+kernel (:func:`uav_pursuit_env.tracking.worst_case_velocity_xy`), registered with
+``kernel=EVADER_WORST_CASE``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+from .errors import ConfigError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
+    from .config import UAVPursuitConfig
+    from .core import UAVPursuitCore
+
+ScenarioFn = Callable[["np.random.Generator", "UAVPursuitConfig", int], dict]
+EvaderFn = Callable[["UAVPursuitCore", "np.random.Generator", "np.ndarray | None"], "np.ndarray"]
+Validator = Callable[["UAVPursuitConfig"], None]
+
+# How the step kernel obtains the target's velocity (compile-time constants of the kernel).
+EVADER_GIVEN = 0  # the registered function's result, passed in
+EVADER_WORST_CASE = 1  # the closed-form worst case, from the UAVs' commands of the step
+
+
+def _summary(fn: Any) -> str:
+    """First paragraph of ``fn``'s docstring, on one line."""
+    doc = (getattr(fn, "__doc__", None) or "").strip()
+    return " ".join(doc.split("\n\n")[0].split())
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A registered initial-state generator."""
+
+    name: str
+    sample: ScenarioFn
+    validate: Validator | None = None
+
+    @property
+    def doc(self) -> str:
+        return _summary(self.sample)
+
+
+@dataclass(frozen=True)
+class EvaderMode:
+    """A registered evader mode. ``velocity`` is ``None`` for the mode computed in the step
+    kernel (``kernel=EVADER_WORST_CASE``); ``agent``: the target is a learning agent whose
+    actions are passed to ``velocity``."""
+
+    name: str
+    velocity: EvaderFn | None
+    kernel: int = EVADER_GIVEN
+    agent: bool = False
+    validate: Validator | None = None
+    description: str = ""
+
+    @property
+    def doc(self) -> str:
+        return self.description or _summary(self.velocity)
+
+
+T = TypeVar("T", Scenario, EvaderMode)
+
+
+class Registry(Mapping[str, T], Generic[T]):
+    """Name -> entry, in registration order. Iterating yields the names, so
+    ``name in SCENARIOS`` and ``tuple(SCENARIOS)`` read like the old name tuples."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._entries: dict[str, T] = {}
+
+    def add(self, entry: T) -> T:
+        if not isinstance(entry.name, str) or not entry.name:
+            raise ConfigError(f"a {self.kind} needs a non-empty str name, got {entry.name!r}")
+        if entry.name in self._entries:
+            raise ConfigError(f"{self.kind} {entry.name!r} is already registered")
+        self._entries[entry.name] = entry
+        return entry
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._entries)
+
+    def __getitem__(self, name: str) -> T:
+        return self._entries[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __repr__(self) -> str:
+        return repr(self.names())
+
+
+SCENARIOS: Registry[Scenario] = Registry("scenario")
+EVADER_MODES: Registry[EvaderMode] = Registry("evader mode")
+
+
+def register_scenario(name: str, *, validate: Validator | None = None) -> Callable[[ScenarioFn], ScenarioFn]:
+    """Decorator: register ``fn(rng, cfg, n) -> state`` as scenario ``name`` (see the
+    module docstring); ``validate(cfg)`` raises ``ConfigError`` for configs it cannot serve."""
+
+    def deco(fn: ScenarioFn) -> ScenarioFn:
+        SCENARIOS.add(Scenario(name, fn, validate))
+        return fn
+
+    return deco
+
+
+def register_evader(
+    name: str, *, agent: bool = False, validate: Validator | None = None
+) -> Callable[[EvaderFn], EvaderFn]:
+    """Decorator: register ``fn(core, rng, target_actions) -> w (E, 2)`` as evader mode
+    ``name`` (see the module docstring); ``agent=True`` makes the target a learning agent."""
+
+    def deco(fn: EvaderFn) -> EvaderFn:
+        EVADER_MODES.add(EvaderMode(name, fn, EVADER_GIVEN, agent, validate))
+        return fn
+
+    return deco
