@@ -1,8 +1,9 @@
 """The paper's collision-avoidance tracker as a scripted, decentralised policy.
 
 Each UAV decides from **its own observation only** (exactly what a learned policy reads):
-it decodes, in its body frame, its speed ``s = obs[4] V``, the target's offset
-``obs[0:2] P`` and the offsets (and relative velocities, used only by the options
+it decodes (:meth:`CollisionAvoidanceTracker.decode`, with the named indices of
+:mod:`uav_pursuit_env.observation`), in its body frame, its speed ``s = obs[SPEED] V``, the
+target's offset ``obs[TARGET_POS] P`` and the offsets (and relative velocities, used only by the options
 ``head_on_cone_deg`` and ``escape="cpa"``) of the ``K`` nearest other UAVs in its
 neighbour slots (``mask`` = slot valid, i.e. within ``sensing_range``); its own position
 is 0 and its velocity ``(s, 0)``. Then, per decision:
@@ -35,7 +36,7 @@ import numpy as np
 
 from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
-from uav_pursuit_env.core import NEIGHBOR_DIM, OWN_DIM, obs_dim
+from uav_pursuit_env.observation import MASK, REL_POS, REL_VEL, SPEED, TARGET_POS, neighbor_slots, obs_dim
 
 from .avoidance import CENTRES, ESCAPES, _check, cone_cosine, draw_taus, tracker_batch
 from .solvers import SOLVERS, exact_body, sampling_body
@@ -150,8 +151,9 @@ class CollisionAvoidanceTracker:
             raise ValueError(f"observations must have a last dimension of {self.obs_dim}, got {o.shape}")
         o = o.reshape(-1, self.obs_dim)
         P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
-        slots = o[:, OWN_DIM:].reshape(o.shape[0], self.k, NEIGHBOR_DIM)
-        return o[:, 4] * V, o[:, 0:2] * P, slots[:, :, 0:2] * P, slots[:, :, 4] > 0.5, slots[:, :, 2:4] * V
+        slots = neighbor_slots(o, self.k)
+        return (o[:, SPEED] * V, o[:, TARGET_POS] * P, slots[:, :, REL_POS] * P, slots[:, :, MASK] > 0.5,
+                slots[:, :, REL_VEL] * V)
 
     # ---------------------------------------------------------------------------- policy API
     def act_batch(self, obs) -> np.ndarray:

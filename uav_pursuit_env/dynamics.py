@@ -3,7 +3,7 @@
 Every function takes arrays whose trailing dimension is 2 (x, y) and any leading batch
 dimensions, and returns new arrays; nothing here holds state, draws random numbers or
 imports PettingZoo/Gymnasium. The env, the evaders, the baseline and the tests all call
-these functions (NOTES §1-2).
+these functions (docs/paper-notes.md §1-2).
 
 Frames
     The body frame has x along the UAV's velocity (heading ``phi``) and y to its left:
@@ -92,6 +92,18 @@ def _emin_overload(a, b):  # pragma: no cover - compiled
     if isinstance(a, types.Array) or isinstance(b, types.Array):
         return lambda a, b: np.minimum(a, b)
     return lambda a, b: a if a < b else b
+
+
+def eselect(cond, a, b):
+    """Elementwise ``a if cond else b`` (pure-Python fallback; numba uses the overload below)."""
+    return np.where(cond, a, b)
+
+
+@overload(eselect)
+def _eselect_overload(cond, a, b):  # pragma: no cover - compiled
+    if any(isinstance(x, types.Array) for x in (cond, a, b)):
+        return lambda cond, a, b: np.where(cond, a, b)
+    return lambda cond, a, b: a if cond else b
 
 
 # ------------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ Action shape           ``(2,)``
 Action values          ``Box(-1, 1, (2,), float32)``
 Observation shape      ``(7 + 5K,)``, ``K = min(k_neighbors, n_uavs - 1)``
                        (``target``: ``(2 + 4 n_uavs,)``)
-Observation values     ``Box(-inf, inf)`` float32, scaled to O(1)
+Observation values     ``Box`` float32, scaled to O(1); finite bounds where known
 State shape            ``(4 n_uavs + 5,)``
 =====================  ==========================================================
 
@@ -40,21 +40,11 @@ The ``target`` agent (``evader="agent"``) commands its velocity in the global fr
 
 Observations
 ------------
-Per UAV ``i`` (body frame of ``i``; ``P = obs_pos_scale``, ``V = obs_vel_scale``):
-
-=============  ==================================================================
-index          content
-=============  ==================================================================
-0:2            target position relative to the UAV, ``R_i (z - y_i) / P``
-2:4            target velocity relative to the UAV, ``R_i (w - v_i) / V``
-4              own airspeed ``|v_i| / V``
-5:7            own heading ``(cos phi_i, sin phi_i)`` (global frame)
-7+5j : 9+5j    j-th nearest other UAV's position ``R_i (y_j - y_i) / P``
-9+5j : 11+5j   its relative velocity ``R_i (v_j - v_i) / V``
-11+5j          mask: 1 if within ``sensing_range``, else 0 (slot zeroed)
-=============  ==================================================================
-
-``R_i`` rotates global vectors into the body frame (x along the velocity, y left).
+Per UAV ``i``, in its body frame: the target's relative position and velocity, its own
+speed and heading, then ``K`` slots for its nearest other UAVs (relative position,
+relative velocity, mask). The layout table, the named indices (``TARGET_POS``, ``SPEED``,
+``slot_offset(j)``, ``MASK``, …) and the bounds are in :mod:`uav_pursuit_env.observation`
+(the one place that defines them; ``observation_space(cfg)`` builds the ``Box``).
 The scales are public config fields, so a scripted policy can decode everything it
 needs from one UAV's own observation (``baselines.CollisionAvoidanceTracker`` does).
 
@@ -126,20 +116,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
+from . import observation as ob
 from .config import UAVPursuitConfig, resolve_config
-from .core import OWN_DIM, UAVPursuitCore, obs_dim, state_dim, target_obs_dim
+from .core import UAVPursuitCore
 
 TARGET = "target"
-
-
-def _obs_space(cfg: UAVPursuitConfig) -> spaces.Box:
-    d = obs_dim(cfg)
-    low = np.full(d, -np.inf, dtype=np.float32)
-    high = np.full(d, np.inf, dtype=np.float32)
-    low[4] = 0.0  # speed
-    low[5:7], high[5:7] = -1.0, 1.0  # heading
-    low[OWN_DIM + 4 :: 5], high[OWN_DIM + 4 :: 5] = 0.0, 1.0  # masks
-    return spaces.Box(low, high, dtype=np.float32)
 
 
 class UAVPursuitParallelEnv(ParallelEnv):
@@ -161,14 +142,14 @@ class UAVPursuitParallelEnv(ParallelEnv):
         self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
         self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
         self.agents: list[str] = []
-        uav_obs = _obs_space(cfg)
-        act = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        uav_obs = ob.observation_space(cfg)
+        act = ob.action_space()
         self.observation_spaces = {a: uav_obs for a in self.uav_agents}
         self.action_spaces = {a: act for a in self.uav_agents}
         if cfg.agent_target:
-            self.observation_spaces[TARGET] = spaces.Box(-np.inf, np.inf, (target_obs_dim(cfg),), np.float32)
-            self.action_spaces[TARGET] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(cfg),), np.float32)
+            self.observation_spaces[TARGET] = ob.target_observation_space(cfg)
+            self.action_spaces[TARGET] = ob.action_space()
+        self.state_space = ob.state_space(cfg)
         self._renderer = None
         self._trail: list[np.ndarray] = []
 

@@ -1,4 +1,4 @@
-"""Worst-case tracking cost and its closed forms (NOTES §2).
+"""Worst-case tracking cost and its closed forms (docs/paper-notes.md §2).
 
 Over the controller interval ``Dt`` (forward Euler, as in [11])::
 
@@ -10,7 +10,10 @@ With ``a = z0 - y1`` and ``b = z0 - y2(u)``, the maximum over the target's headi
     J_worst(u) = |a|^2 + |b|^2 + 2 Dt w_max |a + b| + 2 (Dt w_max)^2
 
 reached at ``e = (a + b)/|a + b|``: the target runs away from the mean of the UAV's two
-predicted positions. ``J_worst`` is convex in ``u``. All functions broadcast over leading
+predicted positions. Against several UAVs the sum of their costs is linear in ``e``, so
+the worst case is ``e = s/|s|`` with ``s = sum_i (a_i + b_i)``
+(:func:`worst_case_velocity_xy`: the env's ``worst_case`` evader runs exactly this
+function inside its step kernel). ``J_worst`` is convex in ``u``. All functions broadcast over leading
 dimensions (arrays with a trailing dimension of 2).
 
 Each formula is written once, component-wise, in a numba-compiled ``_xy`` kernel that
@@ -26,7 +29,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-_TINY = 1e-12
+from .dynamics import eselect
+
+TINY = 1e-12
+"""Norms at or below this (m) count as zero: a direction along them is undefined (the
+worst-case heading then defaults to +x, the minimiser's step to 0)."""
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -87,7 +94,7 @@ def worst_case_cost_grad(u, y, v, z, horizon_dt: float, w_max: float, variant: s
     a, b = predicted_offsets(u, y, v, z, horizon_dt)
     dt2 = horizon_dt * horizon_dt
     ab = a + b
-    n = np.maximum(_norm(ab), _TINY)[..., None]
+    n = np.maximum(_norm(ab), TINY)[..., None]
     return -2.0 * dt2 * b - _sign(variant) * 2.0 * horizon_dt * w_max * dt2 * ab / n
 
 
@@ -121,7 +128,7 @@ def quadratic_form_minimiser_xy(px, py, qx, qy, lam):
     else ``p + (lam/2) (q - p)/|q - p|`` (branch-free, scalars or arrays)."""
     dx, dy = qx - px, qy - py
     n = np.sqrt(dx * dx + dy * dy)
-    k = np.minimum(0.5 * lam / np.maximum(n, _TINY), 1.0)
+    k = np.minimum(0.5 * lam / np.maximum(n, TINY), 1.0)
     return px + k * dx, py + k * dy
 
 
@@ -145,20 +152,32 @@ def unconstrained_minimiser(y, v, z, horizon_dt: float, w_max: float):
     return np.stack((ux, uy), axis=-1)
 
 
+@njit(cache=True, error_model="numpy")
+def worst_case_velocity_xy(sx, sy, w_max):
+    """The worst-case target velocity ``w_max s/|s|`` for the summed offsets ``s = sum_i
+    (a_i + b_i)`` (scalars or arrays); ``(w_max, 0)`` (+x) where ``|s| <= TINY``. The step
+    kernel calls it on scalars, :func:`worst_case_heading` on arrays."""
+    n = np.sqrt(sx * sx + sy * sy)
+    safe = n > TINY
+    m = eselect(safe, n, 1.0)
+    return eselect(safe, w_max * sx / m, w_max), eselect(safe, w_max * sy / m, 0.0)
+
+
 def worst_case_heading(u, y, v, z, horizon_dt: float, agent_axis: int | None = None):
     """Unit target heading that maximises the worst-case cost.
 
     For one UAV, ``(a + b)/|a + b|``. With ``agent_axis`` (the axis of ``u, y, v`` that
     indexes UAVs, counted among the leading dimensions) it maximises the *sum* of the
     UAVs' costs, which is linear in the heading: ``sum_i (a_i + b_i)`` normalised. ``z``
-    must then lack that axis. Where the sum vanishes, the heading is +x.
+    must then lack that axis. Where the sum vanishes, the heading is +x. The env's
+    ``worst_case`` evader moves at ``w_max`` times this heading
+    (:func:`worst_case_velocity_xy`, the same function).
     """
     a, b = predicted_offsets(u, y, v, z if agent_axis is None else np.expand_dims(z, agent_axis), horizon_dt)
     s = a + b
     if agent_axis is not None:
         s = s.sum(axis=agent_axis)
-    n = _norm(s)
-    safe = n > _TINY
-    out = np.where(safe[..., None], s / np.where(safe, n, 1.0)[..., None], 0.0)
-    out[..., 0] = np.where(safe, out[..., 0], 1.0)
-    return out
+    if s.ndim == 1:  # one heading: the scalar path
+        return np.array(worst_case_velocity_xy(float(s[0]), float(s[1]), 1.0))
+    ex, ey = worst_case_velocity_xy(np.ascontiguousarray(s[..., 0]), np.ascontiguousarray(s[..., 1]), 1.0)
+    return np.stack((ex, ey), axis=-1)

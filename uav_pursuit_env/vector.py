@@ -21,12 +21,11 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore
-from .env import _obs_space
+from .observation import action_space, observation_space
 
 
 class UAVPursuitVecEnv(VecEnv):
@@ -49,8 +48,8 @@ class UAVPursuitVecEnv(VecEnv):
         self.render_mode = None
         super().__init__(
             self.n_envs * self.n_uavs,
-            _obs_space(cfg),
-            spaces.Box(-1.0, 1.0, (2,), dtype=np.float32),
+            observation_space(cfg),
+            action_space(),
         )
         self._actions: np.ndarray | None = None
         self._obs = self.core.observe().reshape(self.num_envs, -1)
