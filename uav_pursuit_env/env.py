@@ -69,28 +69,20 @@ Arguments
 ---------
 ``parallel_env(config=None, render_mode=None, **overrides)``: ``config`` is a
 :class:`~uav_pursuit_env.config.UAVPursuitConfig` or a dict; keyword ``overrides`` are
-merged into it. Unknown keys raise ``TypeError``, impossible values ``ValueError``.
-The fields (defaults are the paper's values where it has one):
+merged into it. Unknown keys raise ``UnknownConfigKeyError`` (a ``TypeError``),
+impossible values ``ConfigError`` (a ``ValueError``); see :mod:`uav_pursuit_env.errors`.
+The fields (defaults are the paper's values where it has one; generated from
+:class:`~uav_pursuit_env.config.UAVPursuitConfig`'s field docstrings):
 
-* ``n_uavs=2``, ``k_neighbors=4``, ``sensing_range=inf``
-* ``v_min=20``, ``v_max=40`` (m/s), ``r_min=400`` (m)
-* ``ux_min=-1``, ``ux_max=10``, ``uy_min=-2``, ``uy_max=2`` (m/s²)
-* ``w_max=60/3.6`` (m/s); ``evader``: ``worst_case`` (default; at ``w_max`` along the
-  heading maximising the sum of the UAVs' worst-case costs, given their commands),
-  ``random_heading`` (fresh uniform heading at ``w_max`` every step, [11]'s Monte
-  Carlo), ``stationary_then_dash`` (still for the first half, then +x at ``w_max``,
-  paper Fig. 2), ``stationary``, ``agent`` (a PettingZoo agent named ``target``)
-* ``horizon_dt=2`` (s, the controller interval), ``dt=2`` (s, the simulation step),
-  ``max_cycles=100`` (steps; 200 s)
-* ``scenario``: ``random`` ([11]: UAVs uniform in ±100 m, uniform heading, 25 m/s;
-  target in ±200 m), ``head_on`` (paper Fig. 2: 2 UAVs 1 km apart at 25 m/s, target at
-  the centre), ``ring`` (N UAVs on a ``ring_radius`` circle heading to the target);
-  ``init_speed=25``, ``uav_spawn_half_width=100``, ``target_spawn_half_width=200``,
-  ``head_on_distance=1000``, ``ring_radius=1000``
-* reward: ``reward_distance_scale=1000``, ``safety_distance=200``, ``sep_penalty=1``,
-  ``collision_penalty=10``, ``collision_distance=20``, ``terminate_on_collision=False``
-* ``obs_pos_scale=1000``, ``obs_vel_scale=40``, ``separation_substeps=4``
-* ``render_size=400`` (px), ``render_view=1500`` (m, half width)
+@CONFIG_FIELDS@
+
+Evader modes (``evader``; :data:`uav_pursuit_env.registry.EVADER_MODES`):
+
+@EVADER_MODES@
+
+Scenarios (``scenario``; :data:`uav_pursuit_env.registry.SCENARIOS`):
+
+@SCENARIOS@
 
 ``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
 (N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds
@@ -117,10 +109,34 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
 from . import observation as ob
-from .config import UAVPursuitConfig, resolve_config
+from .config import UAVPursuitConfig, field_docs, resolve_config
 from .core import UAVPursuitCore
+from .registry import EVADER_MODES, SCENARIOS
 
 TARGET = "target"
+
+
+def _fields_doc() -> str:
+    """The config fields as a bullet list per section (from the field docstrings)."""
+    out, section = [], None
+    for f in field_docs():
+        if f.section != section:
+            section = f.section
+            out.append(f"*{section}*\n" if not out else f"\n*{section}*\n")
+        out.append(f"* ``{f.name}={f.default!r}``: {f.doc}")
+    return "\n".join(out)
+
+
+def _modes_doc(table) -> str:
+    return "\n".join(f"* ``{name}``: {entry.doc}" for name, entry in table.items())
+
+
+if __doc__:  # None under python -OO
+    __doc__ = (
+        __doc__.replace("@CONFIG_FIELDS@", _fields_doc())
+        .replace("@EVADER_MODES@", _modes_doc(EVADER_MODES))
+        .replace("@SCENARIOS@", _modes_doc(SCENARIOS))
+    )
 
 
 class UAVPursuitParallelEnv(ParallelEnv):

@@ -23,8 +23,8 @@ EVADER_MODES.add(
         "worst_case",
         velocity=None,
         kernel=EVADER_WORST_CASE,
-        description="at ``w_max`` along the heading that maximises the sum of the UAVs' "
-        "worst-case costs given their commands of the step (the default; the paper's adversary)",
+        description="At ``w_max`` along the heading that maximises the sum of the UAVs' "
+        "worst-case costs given their commands of the step (the default; the paper's adversary).",
     )
 )
 
