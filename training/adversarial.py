@@ -24,89 +24,36 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from uav_pursuit_env.config import resolve_config
+from uav_pursuit_env.errors import ConfigError
+from uav_pursuit_env.observation import action_space, target_observation_space
+from uav_pursuit_env.vector import CoreVecEnv
 
 
-class EvaderVecEnv(VecEnv):
+class EvaderVecEnv(CoreVecEnv):
     """The target as the learning agent (one sub-env per scenario copy); the UAVs follow
     a frozen ``uav_policy(obs (E, N, D)) -> (E, N, 2)``. Reward: the core's target reward
     (the mean tracking term with a plus sign)."""
 
     def __init__(self, config, num_envs: int, uav_policy, seed: int | None = None):
-        from uav_pursuit_env.config import resolve_config
-        from uav_pursuit_env.core import UAVPursuitCore, target_obs_dim
-
-        self.config = cfg = resolve_config(config)
+        cfg = resolve_config(config)
         if not cfg.agent_target:
-            raise ValueError("EvaderVecEnv needs evader='agent'")
-        self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+            raise ConfigError("EvaderVecEnv needs evader='agent'")
         self.uav_policy = uav_policy
-        self.render_mode = None
-        d = target_obs_dim(cfg)
-        super().__init__(
-            num_envs,
-            spaces.Box(-np.inf, np.inf, (d,), np.float32),
-            spaces.Box(-1.0, 1.0, (2,), np.float32),
-        )
-        self._uav_obs = self.core.observe()
-        self._ta = None
-        self.ret = np.zeros(num_envs)
-        self.len = np.zeros(num_envs, dtype=np.int64)
+        super().__init__(cfg, num_envs, seed, 1, target_observation_space(cfg), action_space())
 
-    def reset(self):
-        self._uav_obs = self.core.reset()
-        self.ret[:] = 0
-        self.len[:] = 0
+    def _check_actions(self, actions) -> np.ndarray:
+        return self.core.check_target_actions(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1))
+
+    def _core_step(self, actions: np.ndarray):
+        return self.core.step(self.uav_policy(self._core_obs), actions)
+
+    def _sub_obs(self, core_obs: np.ndarray) -> np.ndarray:
         return self.core.target_observe()
 
-    def step_async(self, actions):
-        self._ta = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
-
-    def step_wait(self):
-        ua = self.uav_policy(self._uav_obs)
-        res = self.core.step(ua, self._ta)
-        rew = res.target_reward.astype(np.float32)
-        self.ret += rew
-        self.len += 1
-        done = res.terminated | res.truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        obs = self.core.target_observe()
-        if done.any():
-            for e in np.flatnonzero(done):
-                infos[e] = {
-                    "terminal_observation": obs[e].copy(),
-                    "TimeLimit.truncated": bool(res.truncated[e] and not res.terminated[e]),
-                    "episode": {"r": float(self.ret[e]), "l": int(self.len[e])},
-                }
-                self.ret[e] = 0
-                self.len[e] = 0
-            self.core.reset(mask=done)
-            obs = self.core.target_observe()
-        self._uav_obs = self.core.observe()
-        return obs, rew, done, infos
-
-    def seed(self, seed=None):
-        self.core.seed(seed)
-        return [seed] * self.num_envs
-
-    def close(self):
-        pass
-
-    def get_images(self):
-        return [None] * self.num_envs
-
-    def get_attr(self, attr_name, indices=None):
-        return [getattr(self, attr_name)] * len(list(self._get_indices(indices)))
-
-    def set_attr(self, attr_name, value, indices=None):
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name, *args, indices=None, **kwargs):
-        return [getattr(self, method_name)(*args, **kwargs)] * len(list(self._get_indices(indices)))
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False] * len(list(self._get_indices(indices)))
+    def _sub_rewards(self, res) -> np.ndarray:
+        return res.target_reward.astype(np.float32)
 
 
 def _frozen(model):

@@ -12,7 +12,13 @@ expects, their sub-envs' infos carry ``terminal_observation`` and
 With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
 observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
 
-Bad actions (wrong shape, NaN/inf) raise ``ValueError`` before anything changes.
+Bad actions (wrong shape, NaN/inf) raise ``InputError`` (a ``ValueError``) before
+anything changes.
+
+:class:`CoreVecEnv` is the shared base of VecEnvs over one
+:class:`~uav_pursuit_env.core.UAVPursuitCore` (this one, and the learning evader's
+``training.adversarial.EvaderVecEnv``): the SB3 plumbing, the episode bookkeeping and the
+auto-reset with ``terminal_observation``/``TimeLimit.truncated``/``episode`` infos.
 """
 
 from __future__ import annotations
@@ -24,37 +30,49 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from .config import UAVPursuitConfig, resolve_config
-from .core import UAVPursuitCore
+from .core import StepResult, UAVPursuitCore
+from .errors import InputError
 from .observation import action_space, observation_space
 
 
-class UAVPursuitVecEnv(VecEnv):
-    """SB3 VecEnv with ``num_envs * n_uavs`` sub-envs sharing one policy."""
+class CoreVecEnv(VecEnv):
+    """Base of a VecEnv over one batched core whose every env is ``per_env`` consecutive
+    sub-envs (``num_envs * per_env`` in all). Subclasses define :meth:`_check_actions`,
+    :meth:`_core_step`, :meth:`_sub_obs` and :meth:`_sub_rewards` (and may add per-episode
+    infos with :meth:`_episode_info`); the rest is here."""
 
-    def __init__(
-        self,
-        config: UAVPursuitConfig | dict | None = None,
-        num_envs: int = 16,
-        seed: int | None = None,
-        target_policy: Callable[[np.ndarray], np.ndarray] | None = None,
-        **overrides: Any,
-    ):
-        self.config = cfg = resolve_config(config, **overrides)
-        if cfg.agent_target and target_policy is None:
-            raise ValueError("evader='agent' needs a target_policy(obs) -> actions callable")
-        self.target_policy = target_policy
+    def __init__(self, config, num_envs: int, seed: int | None, per_env: int, observation_space, action_space):
+        self.config = cfg = resolve_config(config)
         self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
-        self.n_envs, self.n_uavs = self.core.E, self.core.N
+        self.n_envs, self.per_env = self.core.E, per_env
         self.render_mode = None
-        super().__init__(
-            self.n_envs * self.n_uavs,
-            observation_space(cfg),
-            action_space(),
-        )
+        super().__init__(self.n_envs * per_env, observation_space, action_space)
         self._actions: np.ndarray | None = None
-        self._obs = self.core.observe().reshape(self.num_envs, -1)
-        self.episode_returns = np.zeros(self.num_envs)
-        self.episode_lengths = np.zeros(self.n_envs, dtype=np.int64)
+        self._core_obs = self.core.observe()  # the UAVs' latest observations (E, N, D)
+        self.episode_returns = np.zeros(self.num_envs)  # per sub-env
+        self.episode_lengths = np.zeros(self.n_envs, dtype=np.int64)  # per env
+
+    # ------------------------------------------------------------------------------ hooks
+    def _check_actions(self, actions) -> np.ndarray:
+        """Validated actions in the form :meth:`_core_step` takes."""
+        raise NotImplementedError
+
+    def _core_step(self, actions: np.ndarray) -> StepResult:
+        """Step the core with the validated actions."""
+        raise NotImplementedError
+
+    def _sub_obs(self, core_obs: np.ndarray) -> np.ndarray:
+        """Sub-env observations ``(num_envs, D)`` of the core's current state, given the
+        UAVs' observations ``core_obs (E, N, D)`` of that state."""
+        raise NotImplementedError
+
+    def _sub_rewards(self, res: StepResult) -> np.ndarray:
+        """Sub-env rewards ``(num_envs,)`` float32 of a step."""
+        raise NotImplementedError
+
+    def _episode_info(self, e: int, metrics: dict) -> dict:
+        """Extra infos for the sub-envs of env ``e`` at the end of its episode."""
+        return {}
 
     # ------------------------------------------------------------------------------ SB3 API
     def reset(self) -> np.ndarray:
@@ -62,60 +80,42 @@ class UAVPursuitVecEnv(VecEnv):
             self.core.seed(self._seeds[0])
         self._reset_seeds()
         self._reset_options()
-        obs = self.core.reset()
+        self._core_obs = self.core.reset()
         self.episode_returns[:] = 0.0
         self.episode_lengths[:] = 0
-        self._obs = obs.reshape(self.num_envs, -1)
-        return self._obs.copy()
+        return self._sub_obs(self._core_obs).copy()
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape not in ((self.num_envs, 2), (self.n_envs, self.n_uavs, 2)):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        a = a.reshape(self.n_envs, self.n_uavs, 2)
-        self.core.check_actions(a)
-        self._actions = a
+        self._actions = self._check_actions(actions)
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        ta = self.target_policy(self.core.target_observe()) if self.config.agent_target else None
-        res = self.core.step(self._actions, ta)
+        res = self._core_step(self._actions)
         self._actions = None
-        rewards = res.rewards.reshape(-1).astype(np.float32)
+        rewards = self._sub_rewards(res)
         self.episode_returns += rewards
         self.episode_lengths += 1
         done_env = res.terminated | res.truncated
-        dones = np.repeat(done_env, self.n_uavs)
+        dones = np.repeat(done_env, self.per_env)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        obs = res.obs
+        core_obs = res.obs
         if done_env.any():
             metrics = self.core.metrics()
-            term_obs = obs[done_env].copy()
-            idx = np.flatnonzero(done_env)
-            obs = self.core.reset(mask=done_env)
-            for k, e in enumerate(idx):
-                em = {
-                    "tracking_cost": float(metrics["tracking_cost"][e].mean()),
-                    "rms_distance": float(metrics["rms_distance"][e].mean()),
-                    "min_separation": float(metrics["min_separation"][e]),
-                    "collisions": int(metrics["collisions"][e]),
-                    "clip_total": float(metrics["clip_total"][e].mean()),
-                }
+            term_obs = self._sub_obs(core_obs)
+            core_obs = self.core.reset(mask=done_env)
+            for e in np.flatnonzero(done_env):
+                extra = self._episode_info(e, metrics)
                 trunc = bool(res.truncated[e] and not res.terminated[e])
-                for i in range(self.n_uavs):
-                    s = e * self.n_uavs + i
-                    infos[s]["terminal_observation"] = term_obs[k, i]
+                for s in range(e * self.per_env, (e + 1) * self.per_env):
+                    infos[s]["terminal_observation"] = term_obs[s].copy()
                     infos[s]["TimeLimit.truncated"] = trunc
-                    infos[s]["episode_metrics"] = em
-                    infos[s]["episode"] = {
-                        "r": float(self.episode_returns[s]),
-                        "l": int(self.episode_lengths[e]),
-                    }
+                    infos[s].update(extra)
+                    infos[s]["episode"] = {"r": float(self.episode_returns[s]), "l": int(self.episode_lengths[e])}
                     self.episode_returns[s] = 0.0
                 self.episode_lengths[e] = 0
-        self._obs = obs.reshape(self.num_envs, -1)  # a fresh array every step
-        return self._obs, rewards, dones, infos
+        self._core_obs = core_obs
+        return self._sub_obs(core_obs), rewards, dones, infos  # a fresh array every step
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Reseed the core's generator now (all sub-envs share it); returns the seeds."""
@@ -143,3 +143,51 @@ class UAVPursuitVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class, indices: VecEnvIndices = None) -> list[bool]:
         return [False] * len(list(self._get_indices(indices)))
+
+
+class UAVPursuitVecEnv(CoreVecEnv):
+    """SB3 VecEnv with ``num_envs * n_uavs`` sub-envs sharing one policy."""
+
+    def __init__(
+        self,
+        config: UAVPursuitConfig | dict | None = None,
+        num_envs: int = 16,
+        seed: int | None = None,
+        target_policy: Callable[[np.ndarray], np.ndarray] | None = None,
+        **overrides: Any,
+    ):
+        cfg = resolve_config(config, **overrides)
+        if cfg.agent_target and target_policy is None:
+            raise InputError("evader='agent' needs a target_policy(obs) -> actions callable")
+        self.target_policy = target_policy
+        super().__init__(cfg, num_envs, seed, cfg.n_uavs, observation_space(cfg), action_space())
+        self.n_uavs = self.core.N
+
+    def _check_actions(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape not in ((self.num_envs, 2), (self.n_envs, self.n_uavs, 2)):
+            raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        a = a.reshape(self.n_envs, self.n_uavs, 2)
+        self.core.check_actions(a)
+        return a
+
+    def _core_step(self, actions: np.ndarray) -> StepResult:
+        ta = self.target_policy(self.core.target_observe()) if self.config.agent_target else None
+        return self.core.step(actions, ta)
+
+    def _sub_obs(self, core_obs: np.ndarray) -> np.ndarray:
+        return core_obs.reshape(self.num_envs, -1)
+
+    def _sub_rewards(self, res: StepResult) -> np.ndarray:
+        return res.rewards.reshape(-1).astype(np.float32)
+
+    def _episode_info(self, e: int, metrics: dict) -> dict:
+        return {
+            "episode_metrics": {
+                "tracking_cost": float(metrics["tracking_cost"][e].mean()),
+                "rms_distance": float(metrics["rms_distance"][e].mean()),
+                "min_separation": float(metrics["min_separation"][e]),
+                "collisions": int(metrics["collisions"][e]),
+                "clip_total": float(metrics["clip_total"][e].mean()),
+            }
+        }
