@@ -1,10 +1,10 @@
-"""Collision avoidance (paper Section III, NOTES §3): ``u_avd``, the blend and Problem 1.
+"""Collision avoidance (paper Section III, docs/paper-notes.md §3): ``u_avd``, the blend and Problem 1.
 
 Everything runs in the UAV's body frame (x along its velocity, y to its left), where its
 own position is 0 and its velocity ``(s, 0)``; the feasible set is the tracker's, for
 ``h = config.horizon_dt`` (see :mod:`baselines.solvers`).
 
-Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (NOTES §3)
+Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (docs/paper-notes.md §3)
     * ``r`` is the **escape direction**, from the other UAV to this one;
     * the centre of the control set is the **area centroid of the feasible set**
       (64-point midpoint quadrature over the lateral range). Alternatives:
@@ -37,8 +37,8 @@ Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (NOTES §
       rules-of-the-air choice to near-head-on encounters (in the paper's Fig. 2 geometry
       the exact tie-break fires only at the first step, after which ``r`` points almost
       straight back and ``u_avd`` is mere braking).
-    * **Escape vector** (option ``escape``): ``"position"`` (default, NOTES §3) is ``r``
-      above. ``"cpa"`` (*interpretation*, not NOTES): ``r`` is the predicted miss vector
+    * **Escape vector** (option ``escape``): ``"position"`` (default, docs/paper-notes.md §3) is ``r``
+      above. ``"cpa"`` (*interpretation*, not in the paper): ``r`` is the predicted miss vector
       at the closest point of approach, ``-(nb + t_cpa nbv)`` with ``t_cpa =
       max(0, -nb . nbv / |nbv|^2)`` (other minus own, straight-line relative motion) —
       the direction that increases the miss distance; it equals the position escape
@@ -85,9 +85,25 @@ from uav_pursuit_env.tracking import quadratic_form_cost_xy, quadratic_form_xy, 
 LINE_SEARCHES = ("exact", "sampling")
 CENTRES = ("centroid", "origin", "velocity", "box")
 ESCAPES = ("position", "cpa")
+# the kernels' integer flags for the choices above (compile-time constants in numba)
+CENTRE_CENTROID, CENTRE_ORIGIN, CENTRE_VELOCITY, CENTRE_BOX = (CENTRES.index(c) for c in CENTRES)
+ESCAPE_POSITION, ESCAPE_CPA = (ESCAPES.index(e) for e in ESCAPES)
 _CENTROID_NODES = 64
 _BOUNDARY_SAMPLES = 129
 _INNER_RTOL = 1e-10  # relative tolerance on (v_min/h)^2 for "inside the inner disc"
+_TIE_TOL = 1e-12  # scores of eq. 19 closer than this are a tie (broken to the right)
+_BISECT_ITERS = 60  # bisection steps of the exact line search (more than float64 needs)
+_BISECT_TOL = 1e-15  # ... stopped once the bracket (in units of gamma_max) is this narrow
+
+
+def centre_flag(centre: str) -> int:
+    """The kernel flag (``CENTRE_*``) of a ``centre`` name of :data:`CENTRES`."""
+    return CENTRES.index(centre)
+
+
+def escape_flag(escape: str) -> int:
+    """The kernel flag (``ESCAPE_*``) of an ``escape`` name of :data:`ESCAPES`."""
+    return ESCAPES.index(escape)
 
 
 # ------------------------------------------------------------------------------------------
@@ -155,7 +171,7 @@ def best_boundary_point_xy(gx, gy, ex, ey, s, h, lim):  # pragma: no cover - com
     point with the largest ``cos`` between ``b - g`` and the unit escape direction ``e``,
     over ``_BOUNDARY_SAMPLES`` points per boundary piece (the two lateral lines, the
     right ``hi(lat)`` and left ``lo(lat)`` curves; end points included, so every vertex
-    is a candidate). Ties (within 1e-12) go to the smaller lateral value (turn right)."""
+    is a candidate). Ties (within ``_TIE_TOL``) go to the smaller lateral value (turn right)."""
     lat_lo, lat_hi = lateral_limits_xy(s, h, lim)
     n = _BOUNDARY_SAMPLES
     best, bx, by = -np.inf, 0.0, 0.0
@@ -173,7 +189,7 @@ def best_boundary_point_xy(gx, gy, ex, ey, s, h, lim):  # pragma: no cover - com
             wx, wy = lon - gx, lat - gy
             nw = math.sqrt(wx * wx + wy * wy)
             sc = (ex * wx + ey * wy) / nw if nw > 0.0 else -np.inf
-            if sc > best + 1e-12 or (sc >= best - 1e-12 and lat < by):
+            if sc > best + _TIE_TOL or (sc >= best - _TIE_TOL and lat < by):
                 best, bx, by = max(sc, best), lon, lat
     return project_body_xy(bx, by, s, h, lim)
 
@@ -187,11 +203,11 @@ def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, 
     head-on cone half-angle (``> 1`` disables the cone); ``escape_mode``: index into
     :data:`ESCAPES`. Returns ``(lon, lat, n_intruders)``; with no intruder within ``r_th``
     the command is ``(0, 0)``."""
-    if centre_mode == 1:
+    if centre_mode == CENTRE_ORIGIN:
         gx, gy = 0.0, 0.0
-    elif centre_mode == 2:
+    elif centre_mode == CENTRE_VELOCITY:
         gx, gy = -s / h, 0.0
-    elif centre_mode == 3:  # middle of the eq. 5 acceleration box
+    elif centre_mode == CENTRE_BOX:  # middle of the eq. 5 acceleration box
         gx, gy = 0.5 * (lim[3] + lim[4]), 0.5 * (lim[5] + lim[6])
     else:
         gx, gy = centroid_body_xy(s, h, lim)
@@ -207,7 +223,7 @@ def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, 
             continue
         vx, vy = nbv[k, 0], nbv[k, 1]
         closing = nb[k, 0] * vx + nb[k, 1] * vy <= 0.0  # range rate <= 0 (or unknown)
-        if escape_mode == 1:
+        if escape_mode == ESCAPE_CPA:
             # predicted miss vector at the closest point of approach (if still ahead in time)
             v2 = vx * vx + vy * vy
             t_cpa = max(0.0, -(nb[k, 0] * vx + nb[k, 1] * vy) / v2) if v2 > 0.0 else 0.0
@@ -221,7 +237,8 @@ def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, 
             ex, ey = 0.0, -1.0  # head-on tie-break / cone: turn right
         else:
             ex, ey = mx / mdist, my / mdist
-        if centre_mode >= 2:  # the centre may lie outside the set: eq. 19 literally
+        if centre_mode == CENTRE_VELOCITY or centre_mode == CENTRE_BOX:
+            # the centre may lie outside the set: eq. 19 literally
             ux, uy = best_boundary_point_xy(gx, gy, ex, ey, s, h, lim)
         else:
             ux, uy = ray_boundary_xy(gx, gy, ex, ey, s, h, lim)
@@ -268,13 +285,13 @@ def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus):  #
             tau = 0.0
         else:
             lo, hi = 0.0, 1.0
-            for _ in range(60):
+            for _ in range(_BISECT_ITERS):
                 mid = 0.5 * (lo + hi)
                 if quadratic_form_cost_xy(uax + mid * gx, uay + mid * gy, px, py, qx, qy, lam) <= f_th:
                     hi = mid
                 else:
                     lo = mid
-                if hi - lo <= 1e-15:
+                if hi - lo <= _BISECT_TOL:
                     break
             tau = hi
         # the inner disc removes at most one open interval (t1, t2) of the segment
@@ -369,8 +386,8 @@ def avoidance_body(speed, nb, mask, config: UAVPursuitConfig, r_th: float = 1000
     out = np.zeros((s.shape[0], 2))
     cnt = np.zeros(s.shape[0], dtype=np.int64)
     _avoid_batch(s, nb, nbv, mask, float(r_th), float(config.horizon_dt), dyn.limits(config),
-                 CENTRES.index(centre), float(head_on_tol), cone_cosine(head_on_cone_deg),
-                 ESCAPES.index(escape), out, cnt)
+                 centre_flag(centre), float(head_on_tol), cone_cosine(head_on_cone_deg),
+                 escape_flag(escape), out, cnt)
     return out, cnt
 
 

@@ -38,7 +38,7 @@ from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
 from uav_pursuit_env.observation import MASK, REL_POS, REL_VEL, SPEED, TARGET_POS, neighbor_slots, obs_dim
 
-from .avoidance import CENTRES, ESCAPES, _check, cone_cosine, draw_taus, tracker_batch
+from .avoidance import _check, centre_flag, cone_cosine, draw_taus, escape_flag, tracker_batch
 from .solvers import SOLVERS, exact_body, sampling_body
 
 
@@ -55,13 +55,13 @@ class CollisionAvoidanceTracker:
     line_search: ``"exact"`` (default) or ``"sampling"`` (Algorithm 1, ``n_gamma`` samples).
     seed: seed of the generator used by the sampling variants.
     n_gamma: number of random ``gamma`` in Algorithm 1 (the paper does not give it).
-    centre: the centre of the control set in eq. 19: ``"centroid"`` (default, NOTES §3),
+    centre: the centre of the control set in eq. 19: ``"centroid"`` (default, docs/paper-notes.md §3),
         ``"origin"``, ``"velocity"`` or ``"box"`` (see :mod:`baselines.avoidance`).
     head_on_tol: head-on tie-break threshold on ``|r_lat| / |r|`` (both turn right).
     head_on_cone_deg: half-angle (degrees, in ``[0, 90)``) of the rules-of-the-air cone:
         an intruder ahead within this bearing of the nose and closing makes the UAV take
-        its right as the escape direction. ``0`` (default, NOTES §3) = exact symmetry only.
-    escape: the vector ``r`` of eq. 19: ``"position"`` (default, NOTES §3: from the other
+        its right as the escape direction. ``0`` (default, docs/paper-notes.md §3) = exact symmetry only.
+    escape: the vector ``r`` of eq. 19: ``"position"`` (default, docs/paper-notes.md §3: from the other
         UAV to this one) or ``"cpa"`` (interpretation: the predicted miss vector at the
         closest point of approach). See :mod:`baselines.avoidance`.
     """
@@ -135,8 +135,8 @@ class CollisionAvoidanceTracker:
         active = np.zeros(n, dtype=np.bool_)
         tracker_batch(
             s, d, nb, nbv, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
-            float(cfg.w_max), self._lim, taus, CENTRES.index(self.centre), self.head_on_tol,
-            cone_cosine(self.head_on_cone_deg), ESCAPES.index(self.escape), out, u_avd, gamma, gamma_max, active,
+            float(cfg.w_max), self._lim, taus, centre_flag(self.centre), self.head_on_tol,
+            cone_cosine(self.head_on_cone_deg), escape_flag(self.escape), out, u_avd, gamma, gamma_max, active,
         )
         self.last = {"u_star": u_star, "u_avd": u_avd, "gamma": gamma,
                      "gamma_max": gamma_max, "active": active}
