@@ -23,9 +23,10 @@ by position.
 
 Speed: the phases are inlined into the drivers (``inline="always"``), and the drivers are
 compiled without numba's reference counting (``_nrt=False``; they allocate nothing, the
-caller passes the scratch of :func:`step_scratch`). Otherwise every inlined phase would
-increment and decrement the reference counts of its array arguments once per env, which
-costs about a quarter of the step (measured with ``benchmarks/bench_env.py``).
+caller passes the scratch of :func:`step_scratch`). Otherwise every phase would
+increment and decrement the reference counts of its array arguments once per env: with
+them the 1024-env × 5-UAV core ran at about 0.72 of the speed of the monolithic kernel
+(same-process comparison, median of 7), without them at parity.
 """
 
 from __future__ import annotations
