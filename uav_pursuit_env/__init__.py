@@ -18,6 +18,7 @@ import importlib.abc
 import importlib.util
 import sys
 import types
+from collections.abc import Callable
 from typing import Any
 
 from .config import EVADER_MODES, SCENARIOS, UAVPursuitConfig
@@ -86,9 +87,58 @@ sys.modules[__name__].__class__ = _Package
 
 
 # ------------------------------------------------------------------------------------------
-# PettingZoo registration, without importing PettingZoo (and gymnasium) ourselves
+# registrations that need a heavy package run when that package is imported, not before
 # ------------------------------------------------------------------------------------------
-def _register() -> None:
+_PENDING: dict[str, list[Callable[[], None]]] = {}
+
+
+def _on_import(package: str, fn: Callable[[], None]) -> None:
+    """Run ``fn()`` now if the top-level ``package`` is imported, else right after its
+    first import (through the one-shot hook below). ``fn`` may import ``package``."""
+    if package in sys.modules:
+        fn()
+        return
+    _PENDING.setdefault(package, []).append(fn)
+    if _HOOK not in sys.meta_path:
+        sys.meta_path.insert(0, _HOOK)
+
+
+class _RunAfterImport(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Import hook for :func:`_on_import`: finds a pending package with the normal
+    finders, lets its loader execute it, then runs the callbacks once."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname not in _PENDING:
+            return None
+        callbacks = _PENDING.pop(fullname)
+        if not _PENDING:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)  # the normal finders
+        if spec is None or spec.loader is None:
+            return spec
+        spec.loader = _Then(spec.loader, callbacks)
+        return spec
+
+
+class _Then(importlib.abc.Loader):
+    def __init__(self, loader, callbacks: list[Callable[[], None]]):
+        self.loader, self.callbacks = loader, callbacks
+
+    def create_module(self, spec):
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        # the module keeps its own loader (resource readers etc.)
+        module.__loader__ = module.__spec__.loader = self.loader
+        self.loader.exec_module(module)
+        for fn in self.callbacks:
+            fn()
+
+
+_HOOK = _RunAfterImport()
+
+
+def _register_pettingzoo() -> None:
     from pettingzoo import aec_registry, parallel_registry, register
 
     if ENV_ID not in parallel_registry:
@@ -97,41 +147,4 @@ def _register() -> None:
         register("aec", ENV_ID, entry_point="uav_pursuit_env.env:env")
 
 
-class _RegisterWhenImported(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """One-shot import hook: when ``pettingzoo`` is first imported, load it normally and
-    then register the env."""
-
-    def find_spec(self, fullname, path=None, target=None):
-        if fullname != "pettingzoo":
-            return None
-        _remove_hook()
-        spec = importlib.util.find_spec(fullname)  # the normal finders
-        if spec is None or spec.loader is None:
-            return spec
-        self._loader = spec.loader
-        spec.loader = self
-        return spec
-
-    def create_module(self, spec):
-        return self._loader.create_module(spec)
-
-    def exec_module(self, module) -> None:
-        # the module keeps its own loader (resource readers etc.); this hook only wraps
-        # the one execution
-        module.__loader__ = module.__spec__.loader = self._loader
-        self._loader.exec_module(module)
-        _register()
-
-
-_HOOK = _RegisterWhenImported()
-
-
-def _remove_hook() -> None:
-    if _HOOK in sys.meta_path:
-        sys.meta_path.remove(_HOOK)
-
-
-if "pettingzoo" in sys.modules:
-    _register()
-else:
-    sys.meta_path.insert(0, _HOOK)
+_on_import("pettingzoo", _register_pettingzoo)

@@ -111,6 +111,7 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 from . import observation as ob
 from .config import UAVPursuitConfig, field_docs, resolve_config
 from .core import UAVPursuitCore
+from .observation import observation_space  # noqa: F401  (kept here for callers that look it up on env)
 from .registry import EVADER_MODES, SCENARIOS
 
 TARGET = "target"
