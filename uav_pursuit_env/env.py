@@ -18,7 +18,7 @@ Action shape           ``(2,)``
 Action values          ``Box(-1, 1, (2,), float32)``
 Observation shape      ``(7 + 5K,)``, ``K = min(k_neighbors, n_uavs - 1)``
                        (``target``: ``(2 + 4 n_uavs,)``)
-Observation values     ``Box(-inf, inf)`` float32, scaled to O(1)
+Observation values     ``Box`` float32, scaled to O(1); finite bounds where known
 State shape            ``(4 n_uavs + 5,)``
 =====================  ==========================================================
 
@@ -40,21 +40,11 @@ The ``target`` agent (``evader="agent"``) commands its velocity in the global fr
 
 Observations
 ------------
-Per UAV ``i`` (body frame of ``i``; ``P = obs_pos_scale``, ``V = obs_vel_scale``):
-
-=============  ==================================================================
-index          content
-=============  ==================================================================
-0:2            target position relative to the UAV, ``R_i (z - y_i) / P``
-2:4            target velocity relative to the UAV, ``R_i (w - v_i) / V``
-4              own airspeed ``|v_i| / V``
-5:7            own heading ``(cos phi_i, sin phi_i)`` (global frame)
-7+5j : 9+5j    j-th nearest other UAV's position ``R_i (y_j - y_i) / P``
-9+5j : 11+5j   its relative velocity ``R_i (v_j - v_i) / V``
-11+5j          mask: 1 if within ``sensing_range``, else 0 (slot zeroed)
-=============  ==================================================================
-
-``R_i`` rotates global vectors into the body frame (x along the velocity, y left).
+Per UAV ``i``, in its body frame: the target's relative position and velocity, its own
+speed and heading, then ``K`` slots for its nearest other UAVs (relative position,
+relative velocity, mask). The layout table, the named indices (``TARGET_POS``, ``SPEED``,
+``slot_offset(j)``, ``MASK``, …) and the bounds are in :mod:`uav_pursuit_env.observation`
+(the one place that defines them; ``observation_space(cfg)`` builds the ``Box``).
 The scales are public config fields, so a scripted policy can decode everything it
 needs from one UAV's own observation (``baselines.CollisionAvoidanceTracker`` does).
 
@@ -79,28 +69,20 @@ Arguments
 ---------
 ``parallel_env(config=None, render_mode=None, **overrides)``: ``config`` is a
 :class:`~uav_pursuit_env.config.UAVPursuitConfig` or a dict; keyword ``overrides`` are
-merged into it. Unknown keys raise ``TypeError``, impossible values ``ValueError``.
-The fields (defaults are the paper's values where it has one):
+merged into it. Unknown keys raise ``UnknownConfigKeyError`` (a ``TypeError``),
+impossible values ``ConfigError`` (a ``ValueError``); see :mod:`uav_pursuit_env.errors`.
+The fields (defaults are the paper's values where it has one; generated from
+:class:`~uav_pursuit_env.config.UAVPursuitConfig`'s field docstrings):
 
-* ``n_uavs=2``, ``k_neighbors=4``, ``sensing_range=inf``
-* ``v_min=20``, ``v_max=40`` (m/s), ``r_min=400`` (m)
-* ``ux_min=-1``, ``ux_max=10``, ``uy_min=-2``, ``uy_max=2`` (m/s²)
-* ``w_max=60/3.6`` (m/s); ``evader``: ``worst_case`` (default; at ``w_max`` along the
-  heading maximising the sum of the UAVs' worst-case costs, given their commands),
-  ``random_heading`` (fresh uniform heading at ``w_max`` every step, [11]'s Monte
-  Carlo), ``stationary_then_dash`` (still for the first half, then +x at ``w_max``,
-  paper Fig. 2), ``stationary``, ``agent`` (a PettingZoo agent named ``target``)
-* ``horizon_dt=2`` (s, the controller interval), ``dt=2`` (s, the simulation step),
-  ``max_cycles=100`` (steps; 200 s)
-* ``scenario``: ``random`` ([11]: UAVs uniform in ±100 m, uniform heading, 25 m/s;
-  target in ±200 m), ``head_on`` (paper Fig. 2: 2 UAVs 1 km apart at 25 m/s, target at
-  the centre), ``ring`` (N UAVs on a ``ring_radius`` circle heading to the target);
-  ``init_speed=25``, ``uav_spawn_half_width=100``, ``target_spawn_half_width=200``,
-  ``head_on_distance=1000``, ``ring_radius=1000``
-* reward: ``reward_distance_scale=1000``, ``safety_distance=200``, ``sep_penalty=1``,
-  ``collision_penalty=10``, ``collision_distance=20``, ``terminate_on_collision=False``
-* ``obs_pos_scale=1000``, ``obs_vel_scale=40``, ``separation_substeps=4``
-* ``render_size=400`` (px), ``render_view=1500`` (m, half width)
+@CONFIG_FIELDS@
+
+Evader modes (``evader``; :data:`uav_pursuit_env.registry.EVADER_MODES`):
+
+@EVADER_MODES@
+
+Scenarios (``scenario``; :data:`uav_pursuit_env.registry.SCENARIOS`):
+
+@SCENARIOS@
 
 ``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
 (N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds
@@ -126,20 +108,36 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from .config import UAVPursuitConfig, resolve_config
-from .core import OWN_DIM, UAVPursuitCore, obs_dim, state_dim, target_obs_dim
+from . import observation as ob
+from .config import UAVPursuitConfig, field_docs, resolve_config
+from .core import UAVPursuitCore
+from .observation import observation_space  # noqa: F401  (kept here for callers that look it up on env)
+from .registry import EVADER_MODES, SCENARIOS
 
 TARGET = "target"
 
 
-def _obs_space(cfg: UAVPursuitConfig) -> spaces.Box:
-    d = obs_dim(cfg)
-    low = np.full(d, -np.inf, dtype=np.float32)
-    high = np.full(d, np.inf, dtype=np.float32)
-    low[4] = 0.0  # speed
-    low[5:7], high[5:7] = -1.0, 1.0  # heading
-    low[OWN_DIM + 4 :: 5], high[OWN_DIM + 4 :: 5] = 0.0, 1.0  # masks
-    return spaces.Box(low, high, dtype=np.float32)
+def _fields_doc() -> str:
+    """The config fields as a bullet list per section (from the field docstrings)."""
+    out, section = [], None
+    for f in field_docs():
+        if f.section != section:
+            section = f.section
+            out.append(f"*{section}*\n" if not out else f"\n*{section}*\n")
+        out.append(f"* ``{f.name}={f.default!r}``: {f.doc}")
+    return "\n".join(out)
+
+
+def _modes_doc(table) -> str:
+    return "\n".join(f"* ``{name}``: {entry.doc}" for name, entry in table.items())
+
+
+if __doc__:  # None under python -OO
+    __doc__ = (
+        __doc__.replace("@CONFIG_FIELDS@", _fields_doc())
+        .replace("@EVADER_MODES@", _modes_doc(EVADER_MODES))
+        .replace("@SCENARIOS@", _modes_doc(SCENARIOS))
+    )
 
 
 class UAVPursuitParallelEnv(ParallelEnv):
@@ -161,14 +159,14 @@ class UAVPursuitParallelEnv(ParallelEnv):
         self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
         self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
         self.agents: list[str] = []
-        uav_obs = _obs_space(cfg)
-        act = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        uav_obs = ob.observation_space(cfg)
+        act = ob.action_space()
         self.observation_spaces = {a: uav_obs for a in self.uav_agents}
         self.action_spaces = {a: act for a in self.uav_agents}
         if cfg.agent_target:
-            self.observation_spaces[TARGET] = spaces.Box(-np.inf, np.inf, (target_obs_dim(cfg),), np.float32)
-            self.action_spaces[TARGET] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(cfg),), np.float32)
+            self.observation_spaces[TARGET] = ob.target_observation_space(cfg)
+            self.action_spaces[TARGET] = ob.action_space()
+        self.state_space = ob.state_space(cfg)
         self._renderer = None
         self._trail: list[np.ndarray] = []
 

@@ -39,7 +39,6 @@ PettingZoo env.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import gymnasium as gym
@@ -48,6 +47,7 @@ from gymnasium import spaces
 
 from .config import UAVPursuitConfig, resolve_config
 from .errors import ConfigError, InputError
+from .observation import observation_space
 
 # This module is imported by ``import uav_pursuit_env`` (for the registration), so it keeps
 # its imports light: the batched core (numba) is imported when an env is built.
@@ -73,11 +73,8 @@ def register_gymnasium() -> None:
 
 
 def uav_observation_space(cfg: UAVPursuitConfig) -> spaces.Box:
-    """The ``Box`` of one UAV's observation, with bounds where the layout has them."""
-    # the package re-exports a function named ``env``: import the module by its full name
-    mod = importlib.import_module(f"{__package__}.env")
-    fn = getattr(mod, "observation_space", None) or mod._obs_space
-    return fn(cfg)
+    """The ``Box`` of one UAV's observation (:func:`uav_pursuit_env.observation.observation_space`)."""
+    return observation_space(cfg)
 
 
 def single_uav_config(config: UAVPursuitConfig | dict | None, **overrides: Any) -> UAVPursuitConfig:
