@@ -225,8 +225,26 @@ def test_bad_plugin_output_is_a_clear_error(plugins):
         registry.register_scenario("ring")(lambda rng, cfg, n: {})
 
 
+def test_swarm_scenario_geometry():
+    """``swarm``: UAVs uniform in a square of side sqrt(N) * swarm_spacing (the area grows
+    with N) around the target at rest at the origin, at init_speed; bad spacings rejected."""
+    for N in (10, 100, 1000):
+        cfg = UAVPursuitConfig(n_uavs=N, scenario="swarm", swarm_spacing=200.0)
+        st = UAVPursuitCore(cfg, num_envs=1).sample_scenario(4)
+        half = 0.5 * np.sqrt(N) * 200.0
+        assert np.all(np.abs(st["uav_pos"]) <= half)
+        assert np.abs(st["uav_pos"]).max() > 0.8 * half
+        np.testing.assert_allclose(np.linalg.norm(st["uav_vel"], axis=-1), cfg.init_speed)
+        assert np.array_equal(st["target_pos"], np.zeros((4, 2)))
+        headings = np.arctan2(st["uav_vel"][..., 1], st["uav_vel"][..., 0])
+        assert headings.min() < -2.5 and headings.max() > 2.5  # uniform over the circle
+    for bad in (0.0, -1.0, 1e300):
+        with pytest.raises(ConfigError, match="swarm_spacing"):
+            UAVPursuitConfig(swarm_spacing=bad)
+
+
 def test_the_tables_are_the_config_names():
-    assert tuple(U.SCENARIOS) == ("random", "head_on", "ring")
+    assert tuple(U.SCENARIOS) == ("random", "head_on", "ring", "swarm")
     assert tuple(U.EVADER_MODES) == ("worst_case", "random_heading", "stationary_then_dash", "stationary", "agent")
     assert [m for m, e in U.EVADER_MODES.items() if e.agent] == ["agent"]
     with pytest.raises(ConfigError, match=r"evader: must be one of \('worst_case'"):

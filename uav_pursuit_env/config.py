@@ -37,6 +37,9 @@ from .registry import EVADER_MODES, SCENARIOS
 
 __all__ = ["EVADER_MODES", "SCENARIOS", "UAVPursuitConfig", "field_docs", "resolve_config"]
 
+MAX_SWARM_SPACING = 1e5
+"""Largest ``swarm_spacing``, m (100 km between neighbours is no longer a swarm)."""
+
 
 @dataclass(frozen=True)
 class UAVPursuitConfig:
@@ -99,6 +102,9 @@ class UAVPursuitConfig:
     """``head_on``: initial distance between the two UAVs, m (paper Fig. 2)."""
     ring_radius: float = 1000.0
     """``ring``: UAVs start on this circle around the target, heading to its centre."""
+    swarm_spacing: float = 250.0
+    """``swarm``: UAVs uniform in a square of side ``sqrt(n_uavs) * swarm_spacing`` (m)
+    around the target, one UAV per ``swarm_spacing^2`` on average (the area grows with N)."""
 
     # --- reward ---------------------------------------------------------------------------
     reward_distance_scale: float = 1000.0
@@ -200,6 +206,7 @@ class UAVPursuitConfig:
             need(getattr(self, name) >= 0, name, "must be >= 0")
         for name in ("head_on_distance", "ring_radius", "reward_distance_scale"):
             need(getattr(self, name) > 0, name, "must be > 0")
+        need(0 < self.swarm_spacing <= MAX_SWARM_SPACING, "swarm_spacing", f"must lie in (0, {MAX_SWARM_SPACING:g}] m")
         for name in ("safety_distance", "sep_penalty", "collision_penalty"):
             need(getattr(self, name) >= 0, name, "must be >= 0")
         need(self.collision_distance >= 0, "collision_distance", "must be >= 0")

@@ -58,3 +58,15 @@ def ring(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
     ang = 2 * np.pi * np.arange(N) / N + rng.uniform(0.0, 2 * np.pi, (n, 1))
     pos = cfg.ring_radius * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
     return _state(cfg, pos, ang + np.pi, np.zeros((n, 2)))
+
+
+@register_scenario("swarm")
+def swarm(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
+    """A swarm whose area grows with N: UAVs uniform in a square of side ``sqrt(n_uavs) *
+    swarm_spacing`` centred on the target (at rest at the origin), uniform headings at
+    ``init_speed``."""
+    N = cfg.n_uavs
+    half = 0.5 * np.sqrt(N) * cfg.swarm_spacing
+    pos = rng.uniform(-half, half, (n, N, 2))
+    phi = rng.uniform(0.0, 2 * np.pi, (n, N))
+    return _state(cfg, pos, phi, np.zeros((n, 2)))
