@@ -11,16 +11,16 @@ Measures (median of ``--repeats`` timed repeats, each after a warm-up):
   (mpe2 1.2 ships ``simple_tag_v4``; it is used where ``simple_tag_v3`` is absent);
 * the batched core with 1024 envs × 5 UAVs, in agent-steps/s, on one core.
 
-Ratios are against mpe2 measured in the same run. Set ``NUMBA_NUM_THREADS=1`` and
-``OMP_NUM_THREADS=1`` (done below for a script or ``python -m`` run; an in-process run
-inherits the calling process' settings) so the batched core uses one core.
+Ratios are against mpe2 measured in the same run. Everything runs on one core: the
+batched core with ``num_threads=1``, numba's thread count set to 1 for the run, and
+``OMP_NUM_THREADS=1`` (for a script or ``python -m`` run). Multi-threaded and swarm-scale
+figures: ``benchmarks/bench_scaling.py``.
 """
 
 from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import machine, write_result  # noqa: E402
+from benchmarks.common import machine, one_numba_thread, write_result  # noqa: E402
 
 
 def _parallel_loop(env, n_steps: int, seed: int = 0) -> float:
@@ -74,7 +74,7 @@ def bench_mpe2(n_steps: int) -> tuple[float, str]:
 def bench_core(n_steps: int, num_envs: int = 1024, n_uavs: int = 5) -> float:
     from uav_pursuit_env import UAVPursuitConfig, UAVPursuitCore
 
-    core = UAVPursuitCore(UAVPursuitConfig(n_uavs=n_uavs), num_envs=num_envs, seed=0)
+    core = UAVPursuitCore(UAVPursuitConfig(n_uavs=n_uavs), num_envs=num_envs, seed=0, num_threads=1)
     acts = np.random.default_rng(0).uniform(-1, 1, (16, num_envs, n_uavs, 2))
     t0 = time.perf_counter()
     for k in range(n_steps):
@@ -85,6 +85,7 @@ def bench_core(n_steps: int, num_envs: int = 1024, n_uavs: int = 5) -> float:
     return n_steps * num_envs * n_uavs / (time.perf_counter() - t0)
 
 
+@one_numba_thread
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)

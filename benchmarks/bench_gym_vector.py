@@ -8,20 +8,21 @@ Both are ``uav_pursuit/UAVTrack-v0`` (one UAV, worst-case evader) built with
 ``"sync"`` (one ``UAVTrackEnv`` per sub-env, both in SAME_STEP autoreset mode). The loop
 steps pre-sampled actions and lets the vector env auto-reset, as a training loop does.
 Throughput is sub-env steps/s, the median of ``--repeats`` interleaved timed repeats after a
-warm-up; the ratio is taken within the run. ``NUMBA_NUM_THREADS=1`` keeps both on one core.
+warm-up; the ratio is taken within the run. numba's thread count set to 1 for the run keeps
+both on one core.
 """
 
 from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -43,6 +44,13 @@ def step_rate(envs, steps: int) -> float:
     return steps * envs.num_envs / (time.perf_counter() - t0)
 
 
+if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import one_numba_thread  # noqa: E402
+
+
+@one_numba_thread
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)

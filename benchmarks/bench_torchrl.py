@@ -13,21 +13,21 @@ finished envs by ``"_reset"`` mask, stacking of the trajectory) is included on b
 
 Throughput is env-steps/s (one env-step = one episode advanced by ``dt``), the median of
 ``--repeats`` interleaved timed repeats after a warm-up; the ratio is taken within the run.
-``NUMBA_NUM_THREADS=1``, ``OMP_NUM_THREADS=1`` and ``torch.set_num_threads(1)`` keep both on
-one core.
+numba's thread count set to 1 for the run, ``OMP_NUM_THREADS=1`` and
+``torch.set_num_threads(1)`` keep both on one core.
 """
 
 from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -60,6 +60,13 @@ def rollout_rate(env, steps: int) -> float:
     return steps * n / dt
 
 
+if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common import one_numba_thread  # noqa: E402
+
+
+@one_numba_thread
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
@@ -42,11 +41,13 @@ import time  # noqa: E402
 from collections import Counter  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.common import one_numba_thread  # noqa: E402
 from uav_pursuit_env import UAVPursuitConfig, UAVPursuitCore  # noqa: E402
 from uav_pursuit_env.safety import (  # noqa: E402
     ManoeuvreLibrary,
@@ -104,6 +105,7 @@ def probe(cfg: UAVPursuitConfig, certs, n: int, steps: int = 15, seed: int = 0) 
             "starts_escaped": int(sum(escaped)), "best_separation": best}
 
 
+@one_numba_thread
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -119,7 +121,7 @@ def main(argv=None) -> int:
     report = {
         "command": "python benchmarks/certify_library.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "threads": os.environ.get("NUMBA_NUM_THREADS")},
+                    "threads": numba.get_num_threads()},
         "library": base.to_dict(), "fine_library": fine.to_dict(),
         "manoeuvres_per_uav": {"default": base.size(), "fine": fine.size()},
         "suites": {},

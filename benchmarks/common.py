@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 def machine() -> dict[str, Any]:
@@ -26,3 +30,23 @@ def write_result(path: Path, result: dict[str, Any]) -> Path:
     path.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {path}")
     return path
+
+
+def one_numba_thread(fn: F) -> F:
+    """Run ``fn`` with numba's thread count of the calling thread set to 1 (restored after),
+    so the batched cores it builds with ``num_threads=None`` step on one core. Unlike the
+    environment variable ``NUMBA_NUM_THREADS`` this is safe in a process whose numba thread
+    pool is already running (an in-process ``uav-pursuit bench`` run)."""
+
+    @functools.wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        import numba
+
+        before = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            numba.set_num_threads(before)
+
+    return run  # type: ignore[return-value]

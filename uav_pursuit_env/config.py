@@ -129,8 +129,9 @@ class UAVPursuitConfig:
 
     # --- metrics --------------------------------------------------------------------------
     separation_substeps: int = 4
-    """The in-step minimum separation is bracketed by sampling this many instants inside
-    each step, then refined by Newton's method on the exact quartic (exact to rounding)."""
+    """No longer used (kept so saved configs load): the in-step minimum separation is now
+    exact without sampling, from the real roots of the quartic's derivative
+    (:mod:`uav_pursuit_env.spatial`)."""
 
     # --- rendering ------------------------------------------------------------------------
     render_size: int = 400

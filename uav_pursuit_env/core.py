@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dynamics as dyn
+from . import parallel
 from .config import UAVPursuitConfig
 from .errors import ConfigError, InputError
-from .kernel import observe_kernel, separation_taus, step_kernel, step_params, step_scratch
+from .kernel import GRID_MIN_UAVS, closest_pair_kernel, step_params, step_scratch
 from .observation import (
     NEIGHBOR_DIM,
     OWN_DIM,
@@ -51,11 +52,20 @@ class UAVPursuitCore:
 
     ``rng`` (a ``numpy.random.Generator``) is the only source of randomness; reseed with
     :meth:`seed`. Inputs are validated before any state changes.
+
+    ``num_threads``: how many threads step the envs (``None``: numba's current thread
+    count, by default all cores). The envs are split into ``min(num_threads, num_envs)``
+    contiguous chunks, one per thread; every result is bit-identical for any thread count.
+    Thread safety: never step one core from two Python threads at once (it owns its
+    scratch); separate cores may be, under numba's ``omp`` or ``tbb`` threading layer. A
+    process forked after a parallel step under GNU OpenMP steps on one thread, with the
+    same results. Details: :mod:`.parallel`.
     """
 
-    def __init__(self, config: UAVPursuitConfig | None = None, num_envs: int = 1, seed=None):
+    def __init__(self, config: UAVPursuitConfig | None = None, num_envs: int = 1, seed=None, num_threads=None):
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise InputError(f"num_envs must be a positive int, got {num_envs!r}")
+        self.num_threads = parallel.check_num_threads(num_threads)
         self.cfg = cfg = config if config is not None else UAVPursuitConfig()
         self.E, self.N, self.K = int(num_envs), cfg.n_uavs, cfg.k
         E, N = self.E, self.N
@@ -73,16 +83,17 @@ class UAVPursuitCore:
         self.clip = np.zeros((E, N))  # this step's |applied - requested| (body, m/s^2)
         self.clip_total = np.zeros((E, N))
         self.accel = np.zeros((E, N, 2))  # applied acceleration, global frame
-        self._iu = np.triu_indices(N, 1)
-        self._taus = separation_taus(cfg)
-        self._dist = np.full((E, N, N), np.inf)  # end-of-step pairwise distances
         self._lim = dyn.limits(cfg)
         self._prm = step_params(cfg)
-        self._fscratch, self._iscratch = step_scratch(N)
+        rows = min(parallel.max_threads() if self.num_threads is None else self.num_threads, E)
+        self._fscratch, self._iscratch = step_scratch(N, rows)  # a row per parallel chunk of envs
+        self._use_grid = N >= GRID_MIN_UAVS  # cell lists (same results, faster for many UAVs)
+        self._nbr = np.full((E, N, max(self.K, 1)), -1, dtype=np.int64)  # last neighbours: search seeds
         self._scenario = SCENARIOS[cfg.scenario]
         self._evader = EVADER_MODES[cfg.evader]
         self._w_zero = np.zeros((E, 2))
-        self.reset()
+        # a valid state from the start; reset() adds the observations
+        self._reset_state(self._all(None), None)
 
     # ---------------------------------------------------------------------------- seeding
     def seed(self, seed=None) -> None:
@@ -145,6 +156,12 @@ class UAVPursuitCore:
     def reset(self, mask=None, state: dict | None = None) -> np.ndarray:
         """Start new episodes where ``mask`` is true (all by default); return all obs."""
         m = self._all(mask)
+        self._reset_state(m, state)
+        return self.observe()
+
+    def _reset_state(self, m: np.ndarray, state: dict | None) -> None:
+        """New initial states and zeroed metrics where ``m`` (``min_sep``: the starting
+        separation)."""
         if state is not None:
             st = {k: v[m] for k, v in self.check_state(state).items()}
         else:
@@ -157,25 +174,9 @@ class UAVPursuitCore:
         self.clip[m] = 0.0
         self.clip_total[m] = 0.0
         self.accel[m] = 0.0
-        self._update_dist()
-        if self.N > 1:
-            i, j = self._iu
-            self.min_sep[m] = self._dist[m][:, i, j].min(axis=-1)
-        else:
-            self.min_sep[m] = np.inf
-        return self.observe()
+        closest_pair_kernel(self.pos, self._use_grid, m, self.min_sep, self._fscratch, self._iscratch)
 
     # ---------------------------------------------------------------------------- helpers
-    def _update_dist(self) -> None:
-        """Refresh the (E, N, N) pairwise distance matrix (diagonal = inf)."""
-        if self.N == 1:
-            return
-        i, j = self._iu
-        dp = self.pos[:, j] - self.pos[:, i]
-        d = np.sqrt((dp * dp).sum(-1))
-        self._dist[:, i, j] = d
-        self._dist[:, j, i] = d
-
     def check_actions(self, actions) -> np.ndarray:
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.E, self.N, 2):
@@ -224,10 +225,11 @@ class UAVPursuitCore:
         target_reward = np.empty(self.E)
         collided = np.zeros(self.E, dtype=bool)
         obs = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)
-        step_kernel(
-            self.pos, self.vel, self.tpos, self.tvel, a, w_given, mode.kernel, self._prm, self._lim, self._taus,
-            self.K, self.cost, self.min_sep, self.collisions, self.clip, self.clip_total, self.accel, self._dist,
-            rewards, target_reward, collided, obs, self._fscratch, self._iscratch,
+        parallel.step(
+            parallel.chunks(self.num_threads, self.E),
+            self.pos, self.vel, self.tpos, self.tvel, a, w_given, mode.kernel, self._prm, self._lim,
+            self.K, self._use_grid, self.cost, self.min_sep, self.collisions, self.clip, self.clip_total, self.accel,
+            rewards, target_reward, collided, obs, self._nbr, self._fscratch, self._iscratch,
         )
         self.steps += 1
         terminated = collided & cfg.terminate_on_collision
@@ -238,7 +240,11 @@ class UAVPursuitCore:
     def observe(self) -> np.ndarray:
         """Observations of every UAV, (E, N, D) float32 (layout: :mod:`.observation`)."""
         out = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)  # fresh: callers keep it
-        observe_kernel(self.pos, self.vel, self.tpos, self.tvel, self._dist, self.K, self._prm, self._iscratch, out)
+        parallel.observe(
+            parallel.chunks(self.num_threads, self.E),
+            self.pos, self.vel, self.tpos, self.tvel, self.K, self._prm, self._use_grid, out, self._nbr,
+            self._fscratch, self._iscratch,
+        )
         return out
 
     def target_observe(self) -> np.ndarray:

@@ -9,24 +9,41 @@
    velocity the registered evader function returned, see :mod:`.registry`);
 3. :func:`tracking_cost`: the exact integral of the squared target distance over the step
    (eq. 1), accumulated into the metric;
-4. :func:`separation`: pairwise end-of-step distances and the exact in-step minimum
-   separation, minimum-separation and collision metrics;
-5. :func:`rewards`: tracking term, separation penalty and collision penalty;
-6. :func:`integrate`: the exact zero-order-hold step (:mod:`.dynamics`), the target at
+4. :func:`tracking_rewards`: the tracking term of every reward;
+5. :func:`separation`: the exact in-step minimum separation of every pair that can matter
+   (:mod:`.spatial`: roots of the quartic's derivative, pruning, cell lists), the
+   minimum-separation and collision metrics and the separation penalty;
+6. :func:`collision_penalty`;
+7. :func:`integrate`: the exact zero-order-hold step (:mod:`.dynamics`), the target at
    constant velocity;
-7. :func:`.observation.write_observation`: the observations of the new state.
+8. :func:`.observation.write_observation`: the observations of the new state (the
+   neighbour slots from :func:`.spatial.k_nearest`).
+
+Each phase costs ``O(N)`` per env plus the pairs that can come within ``max(min_sep,
+safety_distance, collision_distance)`` in the step: from ``GRID_MIN_UAVS`` UAVs on, the
+candidate pairs and the neighbours come from cell lists, below that from scanning all
+pairs (cheaper for few UAVs; the same bits either way).
 
 The config's scalars reach the kernel packed in one float64 vector, :func:`step_params`,
 indexed by the named ``PRM_*`` constants (module-level ints are compile-time constants in
 numba), the UAV limits in :func:`.dynamics.limits`; so no two scalars can be swapped
 by position.
 
-Speed: the phases are inlined into the drivers (``inline="always"``), and the drivers are
-compiled without numba's reference counting (``_nrt=False``; they allocate nothing, the
-caller passes the scratch of :func:`step_scratch`). Otherwise every phase would
-increment and decrement the reference counts of its array arguments once per env: with
-them the 1024-env × 5-UAV core ran at about 0.72 of the speed of the monolithic kernel
-(same-process comparison, median of 7), without them at parity.
+Parallel envs: :func:`step_kernel_parallel` (and :func:`observe_kernel_parallel`) split
+the envs into ``T`` contiguous chunks run on numba's threads (``prange``), chunk ``t``
+with its own row ``t`` of the scratch; every env is computed by the same code on its own
+data, so the results are bit-identical for any ``T`` (tested). :func:`step_kernel` is the
+same loop on one thread without numba's thread pool (:mod:`.parallel` decides which runs).
+
+Speed: the phases are inlined (``inline="always"``) into one function per chunk of envs,
+:func:`step_envs` (:func:`observe_envs` for the observations), which both drivers call,
+so it is compiled once; everything is compiled without numba's reference counting
+(``_nrt=False``; nothing allocates, the caller passes the scratch of
+:func:`step_scratch`). Otherwise every phase would increment and decrement the reference
+counts of its array arguments once per env: with them the 1024-env × 5-UAV core ran at
+about 0.72 of the speed of the monolithic kernel (same-process comparison, median of 7).
+A call per env to a non-inlined per-env function costs too (its array arguments are
+passed as many scalars): about 12 ns per agent-step at 1024 × 5.
 """
 
 from __future__ import annotations
@@ -35,11 +52,28 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .dynamics import action_to_body_xy, integrate_xy, project_body_xy, rotate_to_global_xy
 from .observation import write_observation
 from .registry import EVADER_WORST_CASE
+from .spatial import (
+    GF_GEO,
+    GF_ROWS,
+    GF_X,
+    GF_Y,
+    GI_CX,
+    GI_CY,
+    GI_HEAD,
+    GI_ITEMS,
+    GI_ROWS,
+    PRUNE_RTOL,
+    build_grid,
+    cannot_come_within,
+    closest_approach_sq,
+    closest_pair,
+    grid_capacity,
+)
 from .tracking import predicted_offsets_xy, worst_case_velocity_xy
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -60,12 +94,9 @@ PRM_SENSING_RANGE = 10  # m (inf: unlimited)
 N_PRM = 11
 
 # --- numerics ------------------------------------------------------------------------------
-NEWTON_STEPS = 4
-"""Newton iterations on d/dt |d(t)|^2 that refine the in-step minimum separation inside the
-bracket around the best substep sample (the quartic's minimum is then exact to rounding)."""
 NOT_CHECKED = np.inf
-"""In-step minimum separation recorded for a pair that the lower bound
-``|d(t)| >= |A| - |B| t - |C| t^2`` shows to stay beyond every threshold (no penalty)."""
+"""What :func:`_pair_min` returns for a pair that provably stays beyond every threshold
+during the step (:func:`.spatial.cannot_come_within`): it changes nothing."""
 
 
 def step_params(cfg: UAVPursuitConfig) -> np.ndarray:
@@ -85,16 +116,29 @@ def step_params(cfg: UAVPursuitConfig) -> np.ndarray:
     return p
 
 
-def step_scratch(n_uavs: int) -> tuple[np.ndarray, np.ndarray]:
-    """Scratch for the drivers: floats ``(3 + N, N)`` (rows: ``ux``, ``uy``, the step's
-    tracking cost, then the ``(N, N)`` in-step minimum separations) and ints ``(2, N)``
-    (rows: neighbour order, collision flags). Overwritten by every call."""
-    return np.zeros((3 + n_uavs, n_uavs)), np.zeros((2, n_uavs), dtype=np.int64)
+# --- scratch rows (step_scratch) ---------------------------------------------------------
+FS_UX, FS_UY, FS_COST, FS_PEN, FS_BEST, FS_BUF, FS_GRID = 0, 1, 2, 3, 4, 5, 6
+N_FS = FS_GRID + GF_ROWS
+"""Float rows: applied accelerations, the step's tracking cost, buffered penalties, the
+neighbours' squared distances, the neighbour search's candidates, then a grid's float rows
+(:mod:`.spatial`)."""
+JS_HIT, JS_PEN, JS_BEST, JS_BUF, JS_SEED, JS_GRID = 0, 1, 2, 3, 4, 5
+N_JS = JS_GRID + GI_ROWS
+"""Int rows: collision flags, the partners of the buffered penalties, the neighbour
+indices, the neighbour search's candidates and a seed, then a grid's int rows."""
+GRID_MIN_UAVS = 16
+"""From this many UAVs on, the separation and the neighbour slots use cell lists
+(:mod:`.spatial`) instead of scanning all pairs; both give the same bits (tested), the
+threshold only decides which is faster."""
 
 
-def separation_taus(cfg: UAVPursuitConfig) -> np.ndarray:
-    """The instants inside a step (and its end) where the separation is sampled."""
-    return cfg.dt * np.arange(1, cfg.separation_substeps + 2) / (cfg.separation_substeps + 1)
+def step_scratch(n_uavs: int, n_chunks: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Scratch for the drivers, one row per parallel chunk: floats ``(T, N_FS, L)`` and
+    ints ``(T, N_JS, M)`` (rows ``FS_*``, ``JS_*``), ``L = max(N, 8)``, ``M =
+    grid_capacity(N) + 1``. Every env overwrites what it reads, so nothing carries over
+    between envs or calls."""
+    L = max(n_uavs, 8)
+    return np.zeros((n_chunks, N_FS, L)), np.zeros((n_chunks, N_JS, grid_capacity(n_uavs) + 1), dtype=np.int64)
 
 
 # ------------------------------------------------------------------------------------------
@@ -164,96 +208,140 @@ def tracking_cost(e, pos, vel, tpos, ux, uy, wx, wy, coef, cost, step_cost):  # 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def separation(e, pos, vel, ux, uy, taus, prm, min_sep, dist, pair_min, hit):  # pragma: no cover - compiled
-    """Phase 4: for each pair ``i < j``, the end-of-step distance into ``dist[e]`` and the
-    exact in-step minimum into ``pair_min[i, j]`` (``NOT_CHECKED`` where it cannot matter);
-    updates ``min_sep[e]``, sets ``hit[i]`` (N,) to 1 for UAVs in a collision, else 0;
-    returns the number of colliding pairs."""
-    N = pos.shape[1]
-    dt = prm[PRM_DT]
-    safety, collision_distance = prm[PRM_SAFETY], prm[PRM_COLLISION_DISTANCE]
-    d2c = dt * dt
-    S = taus.shape[0]
-    n_hit = 0
-    for i in range(N):
-        hit[i] = 0
-    for i in range(N):
-        for j in range(i + 1, N):
-            pair_min[i, j] = NOT_CHECKED
-            # d(t) = A + B t + C t^2, |d(t)|^2 = c0 + c1 t + c2 t^2 + c3 t^3 + c4 t^4
-            Ax, Ay = pos[e, j, 0] - pos[e, i, 0], pos[e, j, 1] - pos[e, i, 1]
-            Bx, By = vel[e, j, 0] - vel[e, i, 0], vel[e, j, 1] - vel[e, i, 1]
-            Cx, Cy = 0.5 * (ux[j] - ux[i]), 0.5 * (uy[j] - uy[i])
-            c0 = Ax * Ax + Ay * Ay
-            c1 = 2.0 * (Ax * Bx + Ay * By)
-            c2 = Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)
-            c3 = 2.0 * (Bx * Cx + By * Cy)
-            c4 = Cx * Cx + Cy * Cy
-            d2 = max(c0 + dt * (c1 + dt * (c2 + dt * (c3 + dt * c4))), 0.0)  # at the end
-            dend = math.sqrt(d2)
-            dist[e, i, j] = dend
-            dist[e, j, i] = dend
-            # |d(t)| >= |A| - |B| t - |C| t^2, so |d(t)|^2 >= c0/2 - (|B| t + |C| t^2)^2 >=
-            # c0/2 - reach2: if that stays above every threshold that uses the in-step
-            # minimum, the substeps cannot change anything.
-            thr = max(min_sep[e], safety, collision_distance)
-            reach2 = 2.0 * ((Bx * Bx + By * By) * d2c + c4 * d2c * d2c)
-            if c0 > 2.0 * (thr * thr + reach2):
-                continue
-            lo = min(c0, d2)
-            t_lo = 0.0 if c0 <= d2 else dt
-            for k in range(S - 1):
-                t = taus[k]
-                f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-                if f < lo:
-                    lo, t_lo = f, t
-            # refine: Newton on d/dt |d(t)|^2 inside the bracket around the best sample,
-            # so a pass between two samples is not missed (exact to rounding)
-            h = dt / S
-            a, b = max(t_lo - h, 0.0), min(t_lo + h, dt)
-            t = t_lo
-            for _ in range(NEWTON_STEPS):
-                g = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * 4.0 * c4))
-                gg = 2.0 * c2 + t * (6.0 * c3 + t * 12.0 * c4)
-                if gg <= 0.0:
-                    break
-                t = min(max(t - g / gg, a), b)
-            f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-            lo = max(min(lo, f), 0.0)
-            dmin = math.sqrt(lo)
-            pair_min[i, j] = dmin
-            if dmin < min_sep[e]:
-                min_sep[e] = dmin
-            if dmin < collision_distance:
-                n_hit += 1
-                hit[i] = 1
-                hit[j] = 1
-    return n_hit
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def rewards(e, step_cost, pair_min, hit, prm, out, target_reward):  # pragma: no cover - compiled
-    """Phase 5: ``out[e, i] = -step_cost / (dt scale^2)`` minus ``sep_penalty (1 - d_ij /
-    safety)^2`` per close neighbour minus ``collision_penalty`` if in a collision; the
-    target's reward is the mean tracking term with a plus sign."""
-    N = step_cost.shape[0]
+def tracking_rewards(e, step_cost, prm, out, target_reward):  # pragma: no cover - compiled
+    """Phase 4: ``out[e, i] = -step_cost / (dt scale^2)``; the target's reward is the mean
+    tracking term with a plus sign. The separation and collision penalties follow."""
+    N = out.shape[1]
     r_scale = 1.0 / (prm[PRM_DT] * prm[PRM_REWARD_SCALE2])
-    safety, sep_penalty = prm[PRM_SAFETY], prm[PRM_SEP_PENALTY]
     tr = 0.0
     for i in range(N):
         out[e, i] = -step_cost[i] * r_scale
         tr += step_cost[i] * r_scale
     target_reward[e] = tr * (1.0 / N)
-    if safety > 0.0:
-        inv_safety = 1.0 / safety
-        for i in range(N):
-            for j in range(i + 1, N):
-                if pair_min[i, j] == NOT_CHECKED:
-                    continue
-                p = max(1.0 - pair_min[i, j] * inv_safety, 0.0)
-                out[e, i] -= sep_penalty * p * p
-                out[e, j] -= sep_penalty * p * p
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr):  # pragma: no cover - compiled
+    """The exact in-step minimum separation of UAVs ``i`` and ``j`` (offset ``A = y_j -
+    y_i``), or ``NOT_CHECKED`` when they provably stay farther than ``thr``."""
+    Bx, By = vel[e, j, 0] - vel[e, i, 0], vel[e, j, 1] - vel[e, i, 1]
+    Cx, Cy = 0.5 * (ux[j] - ux[i]), 0.5 * (uy[j] - uy[i])
+    if cannot_come_within(Ax, Ay, Bx, By, Cx, Cy, h, thr):
+        return NOT_CHECKED
+    return math.sqrt(max(closest_approach_sq(Ax, Ay, Bx, By, Cx, Cy, h), 0.0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def separation(e, pos, vel, ux, uy, prm, use_grid, min_sep, out, hit, gf, gi, pen_j, pen_v, cand):  # pragma: no cover
+    """Phase 5: the exact in-step minimum separation of every pair that can matter; updates
+    ``min_sep[e]``, subtracts ``sep_penalty (1 - d_ij / safety)^2`` from ``out[e, i]`` and
+    ``out[e, j]`` for pairs closer than ``safety_distance``, sets ``hit[i]`` (N,) to 1 for
+    UAVs in a collision (else 0) and returns the number of colliding pairs.
+
+    A pair matters if it can come closer than ``thr = max(min_sep, safety_distance,
+    collision_distance)`` during the step (see :mod:`.spatial`, "Pruning"); every other
+    pair is skipped. ``use_grid``: the candidates come from a cell list with cells of side
+    ``thr + R`` (``R`` bounds any pair's ``|B| dt + |C| dt^2``), else from all pairs.
+    Either way each UAV's penalties are subtracted in increasing partner index, so both
+    give the same bits. Scratch: ``gf``, ``gi`` (the grid), ``pen_j``, ``pen_v``, ``cand``
+    (N,)."""
+    N = pos.shape[1]
     for i in range(N):
+        hit[i] = 0
+    if N < 2:
+        return 0
+    h = prm[PRM_DT]
+    safety, collision_distance = prm[PRM_SAFETY], prm[PRM_COLLISION_DISTANCE]
+    sep_penalty = prm[PRM_SEP_PENALTY]
+    penalise = safety > 0.0
+    inv_safety = 1.0 / safety if penalise else 0.0
+    vmax2, umax2 = 0.0, 0.0
+    for i in range(N):
+        vmax2 = max(vmax2, vel[e, i, 0] * vel[e, i, 0] + vel[e, i, 1] * vel[e, i, 1])
+        umax2 = max(umax2, ux[i] * ux[i] + uy[i] * uy[i])
+    # |B| <= 2 max|v|, |C| <= max|u|: any pair moves closer by at most R within the step
+    R = (2.0 * math.sqrt(vmax2) * h + math.sqrt(umax2) * h * h) * (1.0 + 1e-9)
+    ms = min_sep[e]  # the episode's minimum so far, lowered below
+    floor = max(safety, collision_distance)
+    thr = max(ms, floor)  # pairs that cannot come within thr do not matter
+    near = (thr + R) * (1.0 + PRUNE_RTOL)
+    near2 = near * near  # ... and no pair farther apart than near can
+    nx, ny = 1, 1
+    if use_grid:
+        build_grid(e, pos, thr + R, gf, gi)
+        nx, ny = int(gf[GF_GEO, 3]), int(gf[GF_GEO, 4])
+    gx, gy, items, head = gf[GF_X], gf[GF_Y], gi[GI_ITEMS], gi[GI_HEAD]
+    n_hit = 0
+    for i in range(N):
+        xi, yi = pos[e, i, 0], pos[e, i, 1]
+        if use_grid:
+            npen = 0
+            cx, cy = gi[GI_CX, i], gi[GI_CY, i]
+            xa, xb = max(cx - 1, 0), min(cx + 1, nx - 1)
+            n = 0
+            for gyc in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):  # each row of the 3 x 3 block: one run
+                for m in range(head[gyc * nx + xa], head[gyc * nx + xb + 1]):
+                    j = items[m]
+                    Ax, Ay = gx[m] - xi, gy[m] - yi
+                    cand[n] = m
+                    n += 1 if (j > i) & (Ax * Ax + Ay * Ay <= near2) else 0  # branch-free filter
+            for t in range(n):
+                m = cand[t]
+                j = items[m]
+                Ax, Ay = gx[m] - xi, gy[m] - yi
+                dmin = _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr)
+                if dmin == NOT_CHECKED:
+                    continue
+                if dmin < ms:
+                    ms = dmin
+                    thr = max(ms, floor)
+                if dmin < collision_distance:
+                    n_hit += 1
+                    hit[i] = 1
+                    hit[j] = 1
+                p = max(1.0 - dmin * inv_safety, 0.0)
+                if penalise and p > 0.0:
+                    pen_j[npen] = j
+                    pen_v[npen] = sep_penalty * p * p
+                    npen += 1
+            # the same order as the all-pairs scan: partners by increasing index
+            for a in range(1, npen):
+                jj, vv = pen_j[a], pen_v[a]
+                b = a
+                while b > 0 and pen_j[b - 1] > jj:
+                    pen_j[b], pen_v[b] = pen_j[b - 1], pen_v[b - 1]
+                    b -= 1
+                pen_j[b], pen_v[b] = jj, vv
+            for a in range(npen):
+                out[e, i] -= pen_v[a]
+                out[e, pen_j[a]] -= pen_v[a]
+        else:
+            for j in range(i + 1, N):
+                Ax, Ay = pos[e, j, 0] - xi, pos[e, j, 1] - yi
+                if Ax * Ax + Ay * Ay > near2:
+                    continue
+                dmin = _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr)
+                if dmin == NOT_CHECKED:
+                    continue
+                if dmin < ms:
+                    ms = dmin
+                    thr = max(ms, floor)
+                if dmin < collision_distance:
+                    n_hit += 1
+                    hit[i] = 1
+                    hit[j] = 1
+                p = max(1.0 - dmin * inv_safety, 0.0)
+                if penalise and p > 0.0:
+                    out[e, i] -= sep_penalty * p * p
+                    out[e, j] -= sep_penalty * p * p
+    min_sep[e] = ms
+    return n_hit
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def collision_penalty(e, hit, prm, out):  # pragma: no cover - compiled
+    """Phase 6: ``collision_penalty`` off the reward of every UAV in a collision."""
+    for i in range(out.shape[1]):
         if hit[i] != 0:
             out[e, i] -= prm[PRM_COLLISION_PENALTY]
 
@@ -272,37 +360,133 @@ def integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim):  # pragma: no 
 
 
 # ------------------------------------------------------------------------------------------
-# drivers (no reference counting: see the module docstring)
+# one env, and the drivers over envs (no reference counting: see the module docstring)
 # ------------------------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy", inline="always")
+def env_step(
+    e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+):  # pragma: no cover - compiled
+    """Every phase of one step of env ``e`` (``fs``, ``js``: one row of the scratch; ``nbr``:
+    each UAV's last neighbours, the seeds of :func:`.spatial.k_nearest`)."""
+    ux, uy, step_cost, pen_v, best_d2 = fs[FS_UX], fs[FS_UY], fs[FS_COST], fs[FS_PEN], fs[FS_BEST]
+    hit, pen_j, best_j = js[JS_HIT], js[JS_PEN], js[JS_BEST]
+    gf, gi = fs[FS_GRID:], js[JS_GRID:]
+    commands(e, vel, actions, prm, lim, ux, uy, clip, clip_total, accel)
+    wx, wy = evader_velocity(e, pos, vel, tpos, ux, uy, w_given, evader_mode, prm)
+    tracking_cost(e, pos, vel, tpos, ux, uy, wx, wy, coef, cost, step_cost)
+    tracking_rewards(e, step_cost, prm, rew, target_reward)
+    n_hit = separation(e, pos, vel, ux, uy, prm, use_grid, min_sep, rew, hit, gf, gi, pen_j, pen_v, js[JS_BUF])
+    collisions[e] += n_hit
+    collided[e] = n_hit > 0
+    collision_penalty(e, hit, prm, rew)
+    integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim)
+    write_observation(
+        e, pos, vel, tpos, tvel, K, 1.0 / prm[PRM_POS_SCALE], 1.0 / prm[PRM_VEL_SCALE], prm[PRM_SENSING_RANGE],
+        use_grid, gf, gi, best_d2, best_j, fs[FS_BUF], js[JS_BUF], nbr, obs,
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def chunk(t, T, E):  # pragma: no cover - compiled
+    """Envs ``[lo, hi)`` of chunk ``t`` of ``T`` (contiguous, sizes differing by at most 1),
+    as int64 whatever the type of ``t`` (``prange`` may give unsigned ints), so the serial
+    and parallel drivers call the same compiled :func:`step_envs`."""
+    t, T, E = np.int64(t), np.int64(T), np.int64(E)
+    return t * E // T, (t + 1) * E // T
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def step_envs(
+    lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+):  # pragma: no cover - compiled
+    """:func:`env_step` for envs ``lo`` to ``hi - 1`` on scratch row ``fs``, ``js`` (the one
+    compiled copy of the step; the drivers below call it once per chunk)."""
+    coef = cost_coefficients(prm[PRM_DT])
+    for e in range(lo, hi):
+        env_step(
+            e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+        )
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_kernel(
-    pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, taus, K,
-    cost, min_sep, collisions, clip, clip_total, accel, dist, rew, target_reward, collided, obs, fscratch, iscratch,
+    pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch, iscratch,
 ):  # pragma: no cover - compiled
     """One step of every env: state ``pos, vel (E, N, 2)``, ``tpos, tvel (E, 2)`` and the
     metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``
-    and ``obs (E, N, D)`` are written; ``fscratch``, ``iscratch``: :func:`step_scratch`."""
+    and ``obs (E, N, D)`` are written; ``nbr (E, N, max(K, 1))``: each UAV's last
+    neighbours (seeds of the neighbour search, updated); ``fscratch``, ``iscratch``:
+    :func:`step_scratch` (row 0 is used). On one thread, without numba's thread pool."""
+    lo, hi = chunk(0, 1, pos.shape[0])  # typed as in the parallel driver: one compiled step_envs
+    step_envs(
+        lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
+        cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch[0],
+        iscratch[0],
+    )
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
+def step_kernel_parallel(
+    pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch, iscratch,
+    T,
+):  # pragma: no cover - compiled
+    """:func:`step_kernel` with the envs split into ``T`` contiguous chunks run in parallel,
+    chunk ``t`` on scratch row ``t`` (``T <= fscratch.shape[0]``). Each env's arithmetic
+    is the same whatever chunk it falls in, so the results do not depend on ``T``."""
     E = pos.shape[0]
-    ux, uy, step_cost, pair_min = fscratch[0], fscratch[1], fscratch[2], fscratch[3:]
-    order, hit = iscratch[0], iscratch[1]
-    inv_pos, inv_vel = 1.0 / prm[PRM_POS_SCALE], 1.0 / prm[PRM_VEL_SCALE]
-    coef = cost_coefficients(prm[PRM_DT])
-    for e in range(E):
-        commands(e, vel, actions, prm, lim, ux, uy, clip, clip_total, accel)
-        wx, wy = evader_velocity(e, pos, vel, tpos, ux, uy, w_given, evader_mode, prm)
-        tracking_cost(e, pos, vel, tpos, ux, uy, wx, wy, coef, cost, step_cost)
-        n_hit = separation(e, pos, vel, ux, uy, taus, prm, min_sep, dist, pair_min, hit)
-        collisions[e] += n_hit
-        collided[e] = n_hit > 0
-        rewards(e, step_cost, pair_min, hit, prm, rew, target_reward)
-        integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim)
-        write_observation(e, pos, vel, tpos, tvel, dist, K, inv_pos, inv_vel, prm[PRM_SENSING_RANGE], order, obs)
+    for t in prange(T):
+        lo, hi = chunk(t, T, E)
+        step_envs(
+            lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch[t],
+            iscratch[t],
+        )
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def observe_kernel(pos, vel, tpos, tvel, dist, K, prm, iscratch, out):  # pragma: no cover - compiled
-    """The observations of the current state of every env into ``out (E, N, D)``."""
-    order = iscratch[0]
+def observe_envs(lo, hi, pos, vel, tpos, tvel, K, prm, use_grid, out, nbr, fs, js):  # pragma: no cover - compiled
+    """The observations of envs ``lo`` to ``hi - 1`` into ``out`` (scratch row ``fs``, ``js``)."""
     inv_pos, inv_vel = 1.0 / prm[PRM_POS_SCALE], 1.0 / prm[PRM_VEL_SCALE]
+    for e in range(lo, hi):
+        write_observation(
+            e, pos, vel, tpos, tvel, K, inv_pos, inv_vel, prm[PRM_SENSING_RANGE], use_grid, fs[FS_GRID:],
+            js[JS_GRID:], fs[FS_BEST], js[JS_BEST], fs[FS_BUF], js[JS_BUF], nbr, out,
+        )
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def observe_kernel(pos, vel, tpos, tvel, K, prm, use_grid, out, nbr, fscratch, iscratch):  # pragma: no cover
+    """The observations of the current state of every env into ``out (E, N, D)`` (``nbr``:
+    as in :func:`step_kernel`)."""
+    lo, hi = chunk(0, 1, pos.shape[0])
+    observe_envs(lo, hi, pos, vel, tpos, tvel, K, prm, use_grid, out, nbr, fscratch[0], iscratch[0])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
+def observe_kernel_parallel(
+    pos, vel, tpos, tvel, K, prm, use_grid, out, nbr, fscratch, iscratch, T
+):  # pragma: no cover - compiled
+    """:func:`observe_kernel` in ``T`` parallel chunks of envs."""
+    E = pos.shape[0]
+    for t in prange(T):
+        lo, hi = chunk(t, T, E)
+        observe_envs(lo, hi, pos, vel, tpos, tvel, K, prm, use_grid, out, nbr, fscratch[t], iscratch[t])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def closest_pair_kernel(pos, use_grid, mask, out, fscratch, iscratch):  # pragma: no cover - compiled
+    """``out[e]`` = the smallest pairwise distance of env ``e`` (``inf`` for one UAV) where
+    ``mask[e]``: an episode's starting separation."""
+    fs, js = fscratch[0], iscratch[0]
+    gf, gi = fs[FS_GRID:], js[JS_GRID:]
     for e in range(pos.shape[0]):
-        write_observation(e, pos, vel, tpos, tvel, dist, K, inv_pos, inv_vel, prm[PRM_SENSING_RANGE], order, out)
+        if mask[e]:
+            if use_grid:
+                build_grid(e, pos, 0.0, gf, gi)
+            out[e] = closest_pair(e, pos, use_grid, gf, gi, fs[FS_BEST], js[JS_BEST], js[JS_SEED], fs[FS_BUF],
+                                  js[JS_BUF])

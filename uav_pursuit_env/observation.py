@@ -18,7 +18,8 @@ index (name)                        content
 ==================================  =========================================================
 
 ``R_i`` rotates global vectors into UAV ``i``'s body frame (x along its velocity, y to its
-left). Neighbours are sorted by distance at the end of the step; ties keep index order.
+left). Neighbours are the ``K`` nearest other UAVs at the end of the step, sorted by
+distance; ties keep index order (:func:`.spatial.k_nearest`).
 Length :func:`obs_dim` ``= OWN_DIM + NEIGHBOR_DIM K = 7 + 5 K``.
 
 The ``target`` agent (``evader="agent"``; global frame, length :func:`target_obs_dim` ``=
@@ -56,6 +57,7 @@ import numpy as np
 from numba import njit
 
 from .dynamics import SPEED_RTOL, rotate_to_body_xy
+from .spatial import build_grid, k_nearest
 
 if TYPE_CHECKING:  # pragma: no cover
     from gymnasium import spaces
@@ -86,8 +88,8 @@ BOUND_RTOL = 2.0 * SPEED_RTOL
 """Relative widening of every finite bound: the core accepts explicit states whose speeds
 exceed the limits by ``SPEED_RTOL``; the rest covers float64 rounding (~1e-16)."""
 POS_BOUND_RTOL = 1e-6
-"""Relative widening of the neighbour-offset bound: the mask is decided on the distance
-from the exact quartic, the offset is the difference of the integrated positions."""
+"""Relative widening of the neighbour-offset bound: the mask is decided on the distance,
+each offset component is rotated into the body frame (rounding)."""
 
 
 @njit(cache=True)
@@ -122,12 +124,18 @@ def neighbor_slots(obs: np.ndarray, k: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy", inline="always")
 def write_observation(
-    e, pos, vel, tpos, tvel, dist, K, inv_pos, inv_vel, sensing_range, order, out
+    e, pos, vel, tpos, tvel, K, inv_pos, inv_vel, sensing_range, use_grid, gf, gi, best_d2, best_j, buf_d2, buf_j,
+    nbr, out,
 ):  # pragma: no cover - compiled
-    """Write env ``e``'s UAV observations (layout above) into ``out[e]``. ``dist`` (E, N, N)
-    are the pairwise distances (diagonal inf) that sort the neighbours; ``order`` (N,) is
-    scratch."""
+    """Write env ``e``'s UAV observations (layout above) into ``out[e]``. The neighbour
+    slots are :func:`.spatial.k_nearest` of the current positions (``use_grid``: through a
+    cell list built here in the scratch ``gf``, ``gi``, seeded with ``nbr[e, i]``, the
+    neighbours found last time, which are then updated); ``best_d2``, ``best_j`` (K,),
+    ``buf_d2``, ``buf_j`` (N,) are scratch."""
     N = pos.shape[1]
+    limited = sensing_range < np.inf
+    if K > 0 and use_grid:
+        build_grid(e, pos, 0.0, gf, gi)
     for i in range(N):
         vx, vy = vel[e, i, 0], vel[e, i, 1]
         s = math.sqrt(vx * vx + vy * vy)
@@ -140,20 +148,16 @@ def write_observation(
         out[e, i, SPEED] = s * inv_vel
         out[e, i, HEADING.start], out[e, i, HEADING.start + 1] = c, sn
         if K > 0:
-            # stable insertion sort of the others by distance (self is +inf: last)
-            for j in range(N):
-                m = j
-                while m > 0 and dist[e, i, order[m - 1]] > dist[e, i, j]:
-                    order[m] = order[m - 1]
-                    m -= 1
-                order[m] = j
+            cnt = k_nearest(e, pos, i, K, sensing_range, use_grid, gf, gi, best_d2, best_j, nbr[e, i], buf_d2, buf_j)
             for k in range(K):
-                j = order[k]
+                nbr[e, i, k] = best_j[k] if k < cnt else -1
+            for k in range(K):
                 o = slot_offset(k)
-                if dist[e, i, j] > sensing_range:  # padding: all zeros, mask 0
+                if k >= cnt or (limited and math.sqrt(best_d2[k]) > sensing_range):  # padding: zeros, mask 0
                     for m in range(NEIGHBOR_DIM):
                         out[e, i, o + m] = 0.0
                     continue
+                j = best_j[k]
                 bx, by = rotate_to_body_xy(pos[e, j, 0] - pos[e, i, 0], pos[e, j, 1] - pos[e, i, 1], c, sn)
                 out[e, i, o + REL_POS.start], out[e, i, o + REL_POS.start + 1] = bx * inv_pos, by * inv_pos
                 bx, by = rotate_to_body_xy(vel[e, j, 0] - vx, vel[e, j, 1] - vy, c, sn)

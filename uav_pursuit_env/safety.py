@@ -99,8 +99,10 @@ from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore
 from .errors import InputError
 
-ALGORITHM_VERSION = 1
-"""Bumped whenever a change can alter a verdict; part of every cache key."""
+ALGORITHM_VERSION = 2
+"""Bumped whenever a change can alter a verdict; part of every cache key (2: the core's
+in-step minimum separation is exact, roots of the quartic's derivative instead of samples
+refined by Newton's method)."""
 
 CACHE_FORMAT = "uav_pursuit.certificates/1"
 
@@ -112,6 +114,7 @@ _IRRELEVANT_FIELDS = frozenset(
         "k_neighbors", "sensing_range", "w_max", "evader", "horizon_dt", "max_cycles",
         "reward_distance_scale", "safety_distance", "sep_penalty", "collision_penalty",
         "terminate_on_collision", "obs_pos_scale", "obs_vel_scale", "render_size", "render_view",
+        "separation_substeps",  # no longer used: the in-step minimum is exact
     }
 )
 
