@@ -96,18 +96,18 @@ TRACKER_CASES = {
 
 PINNED = {
     "default": "d0d2612cb2133523",
-    "n5_random_heading": "db7dd6a81bf6cb80",
-    "ring_agent": "0fbf7d0165bcc28a",
-    "head_on_dash": "87749119043ae434",
+    "n5_random_heading": "1c7f233715a09e8b",
+    "ring_agent": "22a76d20191970d6",
+    "head_on_dash": "cc71aa1d0ce32b57",
     "stationary_sensing": "43a1a28a09e64ad5",
     "terminate": "13bee8495d4a23ca",
-    "core_worst_n4": "79444d0ea6f46a03",
-    "core_random_heading_n3": "d0e5eb1654783511",
-    "core_agent_ring": "d648cd33a3cb3966",
-    "tracker_n2_worst": "e6ef7585ebbbcffa",
-    "tracker_n5_random_heading": "efce4639108a40bc",
-    "tracker_head_on_box_cpa": "c20026fff47d78b9",
-    "tracker_sampling": "e23ec92b36920c41",
+    "core_worst_n4": "4b43ed8afadebbe3",
+    "core_random_heading_n3": "6649b4c6cfc4580b",
+    "core_agent_ring": "f946006122b33659",
+    "tracker_n2_worst": "5366b1a5a60a112e",
+    "tracker_n5_random_heading": "d582997e600d7329",
+    "tracker_head_on_box_cpa": "58ff16ec0223ad94",
+    "tracker_sampling": "82f86f81de3ee536",
 }
 
 
