@@ -1,4 +1,4 @@
-"""The paper's collision-avoidance tracker as a scripted policy (NOTES §2–3).
+"""The paper's collision-avoidance tracker as a scripted policy (docs/paper-notes.md §2–3).
 
 * :func:`worst_case_command` — ``u*``, exact (default) or [11]'s sampling solver;
 * :class:`CollisionAvoidanceTracker` — the decentralised policy over env observations;

@@ -84,11 +84,11 @@ def _cone(text: str) -> float:
 
 
 def add_avoidance_args(p) -> None:
-    """Options of eq. 19 (``u_avd``); defaults are the NOTES §3 reading."""
+    """Options of eq. 19 (``u_avd``); defaults: see docs/paper-notes.md §3."""
     from .avoidance import CENTRES, ESCAPES
 
     p.add_argument("--centre", choices=list(CENTRES), default="centroid",
-                   help="centre of the control set in eq. 19 (default: centroid, NOTES §3)")
+                   help="centre of the control set in eq. 19 (default: centroid; docs/paper-notes.md §3)")
     p.add_argument("--head-on-cone", type=_cone, default=0.0, metavar="DEG",
                    help="turn right whenever the intruder is ahead within DEG of the nose and closing "
                         "(default 0: exact-symmetry tie-break only)")

@@ -1,4 +1,4 @@
-"""The paper's experiments with the scripted tracker (NOTES §4).
+"""The paper's experiments with the scripted tracker (docs/paper-notes.md §4).
 
 * :func:`evaluate`: the tracker over a seeded scenario suite (a table of metrics);
 * :func:`head_on`: Fig. 2, two UAVs 1 km apart head-on, target still then dashing +x;

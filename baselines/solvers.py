@@ -1,4 +1,4 @@
-"""The worst-case tracking command ``u*`` (NOTES §2): exact, sampling ([11]) and brute force.
+"""The worst-case tracking command ``u*`` (docs/paper-notes.md §2): exact, sampling ([11]) and brute force.
 
 ``u* = argmin J_worst(u)`` over the tracker's feasible set for the controller interval
 ``h = config.horizon_dt``. In the UAV's body frame (x along the velocity, speed ``s``) the
@@ -29,7 +29,7 @@ The cost is minimised in the form ``J_worst = Dt^4 (|u - p|^2 + lam |u - q|) + c
        bracketed, so the scheme provably converges). Since ``f`` is convex the optimum is
        interior, on an edge, on the arc or at a vertex, and each case is a candidate.
     3. If the relaxed optimum lies inside the inner disc, the optimum is on the inner arc
-       within the box (NOTES §2). The config forbids reversing, so that arc is one piece
+       within the box (docs/paper-notes.md §2). The config forbids reversing, so that arc is one piece
        ``theta in [theta_a, theta_b] ⊂ (-pi/2, pi/2)``; it is searched globally: 33
        equally spaced samples, golden-section refinement around every sampled local
        minimum, plus the arc points nearest to ``p`` and ``q`` (the kink of ``|u - q|``).
@@ -37,7 +37,7 @@ The cost is minimised in the form ``J_worst = Dt^4 (|u - p|^2 + lam |u - q|) + c
     (changes below 1e-12 m/s²). Agreement with :func:`brute_force_command` to 1e-6
     relative in ``J_worst`` is checked by property tests.
 
-``solver="sampling"`` (NumPy; the procedure of [11] as NOTES describes it)
+``solver="sampling"`` (NumPy; the procedure of [11] as docs/paper-notes.md §2 describes it)
     50 samples on each of the four boundary pieces (the two lateral lines, the right
     edge / ``v_max`` arc, the left edge / ``v_min`` arc); then 1000 random interior
     points (lateral value uniform, then longitudinal value uniform in the feasible

@@ -162,7 +162,7 @@ def _near_head_on(bearing_deg, dist=800.0):
 
 @pytest.mark.parametrize("bearing", [-5.0, -1.0, 1.0, 5.0])
 def test_head_on_cone_turns_right_and_is_off_by_default(bearing):
-    """Intruder a few degrees off the nose, closing: by default (NOTES reading) the escape
+    """Intruder a few degrees off the nose, closing: by default (the literal reading, docs/paper-notes.md §3) the escape
     direction is almost straight back, so u_avd barely turns (and turns LEFT for an
     intruder on the right); with a 10-degree cone it turns right at the lateral limit."""
     y, v, others, ov = _near_head_on(bearing)
