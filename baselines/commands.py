@@ -2,14 +2,35 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
-from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
+from uav_pursuit_env.cli_args import (
+    add_alpha_args,
+    add_env_args,
+    env_config_from_args,
+    env_config_from_mapping,
+    finite_float,
+    out_dir,
+    positive_int,
+    prepare_out,
+    seed_int,
+)
+from uav_pursuit_env.errors import InputError
 
 #: Fig. 2's target: still at the centre, then dashing +x (``--set evader=...`` overrides).
 HEAD_ON_DEFAULTS = {"evader": "stationary_then_dash"}
+
+
+def _check_tracker(cfg, alphas, **kw) -> None:
+    """Build the tracker once per alpha, so a bad combination fails before any output."""
+    from .experiments import tracker_policy
+
+    for a in alphas:
+        try:
+            tracker_policy(cfg, a, **kw)
+        except ValueError as exc:
+            raise InputError(f"the tracker rejects these settings: {exc}") from None
 
 
 def _evaluate(args, argv) -> int:
@@ -18,6 +39,7 @@ def _evaluate(args, argv) -> int:
     from .experiments import evaluate
 
     cfg = env_config_from_args(args)
+    _check_tracker(cfg, args.alpha, r_th=args.r_th, solver=args.solver, line_search=args.line_search)
     seeds = list(range(args.seed, args.seed + args.episodes))
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
                       line_search=args.line_search, seeds=[seeds[0], seeds[-1]])
@@ -32,19 +54,21 @@ def _avoidance_kw(args) -> dict:
 
 
 def _head_on(args, argv) -> int:
-    from uav_pursuit_env.results import COST_UNIT, cost_in_unit
+    from uav_pursuit_env.results import COST_UNIT, cost_in_unit, tracker_label
 
     from .experiments import head_on
 
-    cfg = env_config_from_args(args, defaults=HEAD_ON_DEFAULTS, forced={"scenario": "head_on", "n_uavs": 2})
+    cfg = env_config_from_args(args, defaults=HEAD_ON_DEFAULTS, forced={"scenario": "head_on", "n_uavs": 2},
+                               forced_by="head-on (paper Fig. 2)")
     kw = _avoidance_kw(args)
+    _check_tracker(cfg, args.alpha, r_th=args.r_th, **kw)
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, **kw)
     rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every, **kw)
     for r in rows:
         cost = cost_in_unit(r["tracking_cost"])
-        print(f"alpha = {r['alpha']:<6} closest distance {r['closest_distance_m']:7.1f} m "
+        print(f"{tracker_label(r['alpha']):<16} closest distance {r['closest_distance_m']:7.1f} m "
               f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {cost:.2f} {COST_UNIT}")
-    print("paper: closest distance about 200 m at alpha = 0.02")
+    print(f"paper: closest distance about 200 m for {tracker_label(0.02)}")
     print(f"wrote {out}/head_on.png, head_on.json, head_on.csv, trajectory_*.csv" + ("" if args.no_gif else ", *.gif"))
     return 0
 
@@ -52,13 +76,18 @@ def _head_on(args, argv) -> int:
 def _sweep(args, argv) -> int:
     from uav_pursuit_env.results import COST_UNIT, cost_in_unit
 
-    from .experiments import PAPER_ALPHAS, sweep, sweep_config
+    from .experiments import PAPER_ALPHAS, sweep
 
     alphas = args.alpha or list(PAPER_ALPHAS)
-    base = env_config_from_args(args, forced={"scenario": "random", "evader": "random_heading"}).to_dict()
+    base = env_config_from_args(args, forced={"scenario": "random", "evader": "random_heading"},
+                                forced_by="sweep ([11]'s Monte Carlo)",
+                                ignored={"n_uavs": "sweep takes the team sizes from --n-uavs"}).to_dict()
     base.pop("n_uavs")
-    cfgs = {n: sweep_config(n, **base) for n in args.n_uavs}
+    cfgs = {n: env_config_from_mapping({**base, "n_uavs": n}, f"env config for {n} UAVs")
+            for n in dict.fromkeys(args.n_uavs)}
     kw = _avoidance_kw(args)
+    for c in cfgs.values():
+        _check_tracker(c, alphas, r_th=args.r_th, line_search=args.line_search, **kw)
     out = prepare_out(args.out, env={n: c.to_dict() for n, c in cfgs.items()}, alphas=alphas, runs=args.runs,
                       r_th=args.r_th, seed0=args.seed, line_search=args.line_search, **kw)
     summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
@@ -73,23 +102,13 @@ def _sweep(args, argv) -> int:
     return 0
 
 
-def _cone(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--head-on-cone must be a number of degrees, got {text!r}") from None
-    if not 0.0 <= val < 90.0:
-        raise argparse.ArgumentTypeError(f"--head-on-cone must be in [0, 90) degrees, got {val}")
-    return val
-
-
 def add_avoidance_args(p) -> None:
-    """Options of eq. 19 (``u_avd``); defaults are the NOTES §3 reading."""
+    """Options of eq. 19 (``u_avd``); defaults are the docs/paper-notes.md §3 reading."""
     from .avoidance import CENTRES, ESCAPES
 
     p.add_argument("--centre", choices=list(CENTRES), default="centroid",
-                   help="centre of the control set in eq. 19 (default: centroid, NOTES §3)")
-    p.add_argument("--head-on-cone", type=_cone, default=0.0, metavar="DEG",
+                   help="centre of the control set in eq. 19 (default: centroid, docs/paper-notes.md §3)")
+    p.add_argument("--head-on-cone", type=finite_float(0.0, 90.0, max_inclusive=False), default=0.0, metavar="DEG",
                    help="turn right whenever the intruder is ahead within DEG of the nose and closing "
                         "(default 0: exact-symmetry tie-break only)")
     p.add_argument("--escape", choices=list(ESCAPES), default="position",
@@ -98,35 +117,35 @@ def add_avoidance_args(p) -> None:
 
 
 def add_subcommands(sub) -> None:
-    def common(p, alpha_default):
+    def common(p, alpha_default, alpha_help="the tracker's alpha(s), comma-separated"):
         add_env_args(p)
-        p.add_argument("--alpha", type=float_list(minimum=0.0), default=alpha_default, help="comma-separated alphas")
-        p.add_argument("--r-th", type=float, default=1000.0, help="activation radius r_th [m]")
+        add_alpha_args(p, alpha_default, alpha_help)
+        p.add_argument("--r-th", type=finite_float(0.0), default=1000.0, help="activation radius r_th [m]")
 
     p = sub.add_parser("evaluate", help="the scripted tracker over a seeded scenario suite")
     common(p, [0.0, 0.02])
-    p.add_argument("--episodes", type=positive_int, default=100)
-    p.add_argument("--seed", type=int, default=0, help="first seed of the suite")
-    p.add_argument("--solver", choices=["exact", "sampling"], default="exact")
-    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
-    p.add_argument("--out", type=Path, default=Path("results/evaluate"))
+    p.add_argument("--episodes", type=positive_int, default=100, help="episodes (seeds) per alpha")
+    p.add_argument("--seed", type=seed_int, default=0, help="first seed of the suite")
+    p.add_argument("--solver", choices=["exact", "sampling"], default="exact", help="the u* solver")
+    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact", help="Problem 1's line search")
+    p.add_argument("--out", type=out_dir, default=Path("results/evaluate"), help="output folder")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("head-on", help="paper Fig. 2: the head-on encounter")
     common(p, [0.0, 0.02])
     p.add_argument("--every", type=positive_int, default=1, help="keep every n-th frame of the GIF")
-    p.add_argument("--no-gif", action="store_true")
+    p.add_argument("--no-gif", action="store_true", help="skip the GIFs")
     add_avoidance_args(p)
-    p.add_argument("--out", type=Path, default=Path("results/head_on"))
+    p.add_argument("--out", type=out_dir, default=Path("results/head_on"), help="output folder")
     p.set_defaults(func=_head_on)
 
     p = sub.add_parser("sweep", help="paper Figs. 5 and 4: Monte Carlo over alpha for 2 and 5 UAVs")
-    common(p, None)
-    p.add_argument("--n-uavs", type=positive_int, nargs="+", default=[2, 5])
+    common(p, None, "the tracker's alphas, comma-separated (default: the paper's 0, 0.005, ..., 0.095)")
+    p.add_argument("--n-uavs", type=positive_int, nargs="+", default=[2, 5], help="team sizes")
     p.add_argument("--runs", type=positive_int, default=1000, help="Monte Carlo runs per alpha and team size")
-    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="first seed")
     p.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
-    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    p.add_argument("--line-search", choices=["exact", "sampling"], default="exact", help="Problem 1's line search")
     add_avoidance_args(p)
-    p.add_argument("--out", type=Path, default=Path("results/sweep"))
+    p.add_argument("--out", type=out_dir, default=Path("results/sweep"), help="output folder")
     p.set_defaults(func=_sweep)

@@ -1,4 +1,4 @@
-"""The paper's experiments with the scripted tracker (NOTES §4).
+"""The paper's experiments with the scripted tracker (docs/paper-notes.md §4).
 
 * :func:`evaluate`: the tracker over a seeded scenario suite (a table of metrics);
 * :func:`head_on`: Fig. 2, two UAVs 1 km apart head-on, target still then dashing +x;
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -62,7 +64,7 @@ def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000
     summaries, rows = [], []
     for a in alphas:
         pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0)
-        res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
+        res = rollout(cfg, pol, seeds, progress=progress, desc=tracker_label(a))
         summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
         rows += episode_rows(res, alpha=a)
     write_csv(out / "episodes.csv", rows)
@@ -115,7 +117,7 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
         }
         results.append(row)
         plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], None, ax=ax,
-                          title=f"α = {a}: closest distance {row['closest_distance_m']:.0f} m")
+                          title=f"{tracker_label(a)}: closest distance {row['closest_distance_m']:.0f} m")
         j = min(int(round(t_fine[k] / cfg.dt)), len(res.uav_pos) - 1)
         ax.plot(*res.uav_pos[j, 0].T, "k:", lw=1)
         write_csv(out / f"trajectory_alpha{a}.csv", [
@@ -160,13 +162,17 @@ def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th:
     jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search, dict(tracker_kw)) for n in cfgs for a in alphas]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     results = []
+    tty = progress and sys.stderr.isatty()  # a log gets one summary line instead of a bar
+    t0 = time.perf_counter()
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", disable=not progress):
+            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", unit="job", disable=not tty):
                 results.append(r)
     else:
-        for j in tqdm(jobs, desc="sweep", disable=not progress):
+        for j in tqdm(jobs, desc="sweep", unit="job", disable=not tty):
             results.append(_sweep_job(j))
+    if progress and not tty:
+        print(f"sweep: {len(jobs)} jobs of {runs} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     rows, per_run = [], []
     for n, a, ms, cost, coll in results:
         rows.append({
@@ -213,7 +219,7 @@ def _sweep_plot(rows, path: Path, n: int) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ax.errorbar(a, m, yerr=s, fmt="o-", capsize=3, color="tab:blue", label="min separation, mean ± 1σ")
     if len(rows) and rows[0]["alpha"] == 0.0:
-        ax.axhline(m[0], color="tab:blue", ls=":", lw=1, label="α = 0 mean")
+        ax.axhline(m[0], color="tab:blue", ls=":", lw=1, label=f"{tracker_label(0.0)} mean")
     ax.set_xlabel("α")
     ax.set_ylabel("minimum inter-UAV distance [m]", color="tab:blue")
     ax2 = ax.twinx()

@@ -36,6 +36,7 @@ if __package__ in (None, ""):  # run as a script from a checkout: the repo root 
 
 from baselines import CollisionAvoidanceTracker, brute_force_command, worst_case_command  # noqa: E402
 from benchmarks.common import machine, write_result  # noqa: E402
+from uav_pursuit_env.cli_args import HelpFormatter, int_range, out_file, positive_int, seed_int  # noqa: E402
 from uav_pursuit_env.config import UAVPursuitConfig  # noqa: E402
 from uav_pursuit_env.core import UAVPursuitCore  # noqa: E402
 from uav_pursuit_env.tracking import worst_case_cost  # noqa: E402
@@ -74,18 +75,21 @@ def gap(u, ub, y, v, z, cfg):
     return {"median": float(np.median(g)), "worst": float(np.max(g)), "best": float(np.min(g))}
 
 
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
+    ap.add_argument("--n-states", type=positive_int, default=4096, help="states for the exact solver and act_batch")
+    ap.add_argument("--n-sampling", type=positive_int, default=256, help="states for the vectorised sampling solver")
+    ap.add_argument("--n-single", type=positive_int, default=256, help="states for one-at-a-time sampling")
+    ap.add_argument("--n-gap", type=positive_int, default=1024, help="states for the brute-force gap check")
+    ap.add_argument("--repeats", type=int_range(5), default=7, help="timed repeats (>= 5)")
+    ap.add_argument("--seed", type=seed_int, default=0, help="seed of the sampled states")
+    ap.add_argument("--out", type=out_file, default=Path("results/bench_baseline.json"), help="result JSON")
+    return ap
+
+
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n-states", type=int, default=4096)
-    ap.add_argument("--n-sampling", type=int, default=256)
-    ap.add_argument("--n-single", type=int, default=256, help="states for one-at-a-time sampling")
-    ap.add_argument("--n-gap", type=int, default=1024)
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=Path("results/bench_baseline.json"))
+    ap = build_parser(prog)
     args = ap.parse_args(argv)
-    if args.repeats < 5:
-        ap.error("--repeats must be >= 5")
 
     cfg = UAVPursuitConfig(n_uavs=5, evader="random_heading")
     obs, y, v, z = closed_loop_states(cfg, args.n_states, args.seed)

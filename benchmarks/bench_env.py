@@ -35,6 +35,7 @@ if __package__ in (None, ""):  # run as a script from a checkout: the repo root 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import machine, write_result  # noqa: E402
+from uav_pursuit_env.cli_args import HelpFormatter, out_file, positive_int  # noqa: E402
 
 
 def _parallel_loop(env, n_steps: int, seed: int = 0) -> float:
@@ -85,12 +86,17 @@ def bench_core(n_steps: int, num_envs: int = 1024, n_uavs: int = 5) -> float:
     return n_steps * num_envs * n_uavs / (time.perf_counter() - t0)
 
 
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
+    ap.add_argument("--repeats", type=positive_int, default=5, help="timed repeats")
+    ap.add_argument("--steps", type=positive_int, default=3000, help="parallel-env steps per repeat")
+    ap.add_argument("--core-steps", type=positive_int, default=300, help="batched core steps per repeat")
+    ap.add_argument("--out", type=out_file, default=Path("results/bench_env.json"), help="result JSON")
+    return ap
+
+
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=3000, help="parallel-env steps per repeat")
-    ap.add_argument("--core-steps", type=int, default=300, help="batched core steps per repeat")
-    ap.add_argument("--out", type=Path, default=Path("results/bench_env.json"))
+    ap = build_parser(prog)
     args = ap.parse_args(argv)
 
     # warm-up (numba compilation is cached on disk, but first calls still load it)

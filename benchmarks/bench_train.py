@@ -28,6 +28,7 @@ if __package__ in (None, ""):  # run as a script from a checkout: the repo root 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import machine, write_result  # noqa: E402
+from uav_pursuit_env.cli_args import HelpFormatter, out_file, positive_int  # noqa: E402
 
 
 def _ppo(venv, seed: int):
@@ -64,14 +65,19 @@ def supersuit(cfg, num_envs: int, steps: int, seed: int) -> float:
     return model.num_timesteps / dt
 
 
-def main(argv: list[str] | None = None, prog: str | None = None) -> int:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    p.add_argument("--n-uavs", type=int, default=2)
-    p.add_argument("--num-envs", type=int, default=16,
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
+    p.add_argument("--n-uavs", type=positive_int, default=2, help="team size")
+    p.add_argument("--num-envs", type=positive_int, default=16,
                    help="scenario copies (sub-envs = num_envs * n_uavs)")
-    p.add_argument("--steps", type=int, default=200_000, help="agent-steps per run")
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--out", type=Path, default=Path("results/bench_train.json"))
+    p.add_argument("--steps", type=positive_int, default=200_000, help="agent-steps per run")
+    p.add_argument("--repeats", type=positive_int, default=5, help="timed repeats")
+    p.add_argument("--out", type=out_file, default=Path("results/bench_train.json"), help="result JSON")
+    return p
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    p = build_parser(prog)
     args = p.parse_args(argv)
 
     import torch

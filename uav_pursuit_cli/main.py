@@ -24,7 +24,7 @@ import argparse
 import importlib
 import sys
 
-from uav_pursuit_env.cli_args import report_errors
+from uav_pursuit_env.cli_args import HelpFormatter, exit_status, report_errors
 
 PROVIDERS = ("uav_pursuit_cli.render", "baselines.commands", "training.commands", "benchmarks.commands")
 
@@ -38,14 +38,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in PROVIDERS:
         importlib.import_module(name).add_subcommands(sub)
+    for p in sub.choices.values():  # every subcommand's help shows the defaults
+        p.formatter_class = HelpFormatter
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return the exit status."""
+    entry = argv is None  # the process's entry point (console script, python -m)
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    return report_errors(lambda: args.func(args, argv))
+    return exit_status(report_errors(lambda: args.func(args, argv)), entry)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,10 +3,20 @@
 The command line itself is :mod:`uav_pursuit_cli`; each package contributes its
 subcommands from a ``commands`` module and uses these helpers with explicit arguments:
 
+* argparse ``type`` functions, the one place where command-line values are checked
+  (a bad value is argparse's usage error, exit status 2, before anything runs):
+  :func:`positive_int`, :func:`nonneg_int`, :func:`seed_int`, :func:`step_count`,
+  :func:`finite_float`, :func:`float_list` / :func:`alpha_list`, :func:`out_dir`,
+  :func:`out_file`; :func:`add_alpha_args` gives every command the same ``--alpha``;
+* :class:`HelpFormatter`: subcommand help that shows every option's default;
 * :func:`add_env_args` / :func:`env_config_from_args`: ``--config FILE.json`` and repeated
   ``--set key=value`` for the env config, layered as
-  ``defaults < --config < --set < forced``;
-* :func:`prepare_out`: the output folder with ``config.json`` (the resolved settings);
+  ``defaults < --config < --set < forced``; a ``--config``/``--set`` value that a command
+  forces differently is reported by a ``note:`` line on stderr, never silently dropped;
+* :func:`check_out_dir` / :func:`prepare_out`: the output folder, created only after every
+  input has been checked, with ``config.json`` (the resolved settings);
+* :func:`read_text`: a user-given text file, with a one-line error for a missing file, a
+  folder or binary content;
 * :func:`command_line`: the command line to record in a run's files;
 * :func:`report_errors`: what every ``main`` does with the project's errors (a one-line
   ``error: ...`` on stderr and exit status :data:`EXIT_USAGE`; Ctrl-C exits
@@ -19,6 +29,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import shlex
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -31,8 +43,175 @@ from .errors import ConfigError, InputError, UAVPursuitError
 EXIT_USAGE = 2
 #: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
+#: The largest seed: SB3 and ``numpy.random.seed`` take seeds below 2**32.
+MAX_SEED = 2**32 - 1
 
 
+# ------------------------------------------------------------------------ argument types
+def _integer(text: str, allow_float_notation: bool = False) -> int:
+    """``text`` as an integer; with ``allow_float_notation`` also ``2e6`` or ``1000.0``."""
+    s = str(text).strip().replace("_", "")
+    try:
+        return int(s)
+    except ValueError:
+        pass
+    if allow_float_notation:
+        try:
+            val = float(s)
+        except ValueError:
+            val = math.nan
+        if math.isfinite(val) and val == int(val):
+            return int(val)
+    raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+
+
+def int_range(minimum: int | None = None, maximum: int | None = None, float_notation: bool = False,
+              name: str = "integer") -> Callable[[str], int]:
+    """An argparse ``type``: an integer in ``[minimum, maximum]`` (``float_notation``:
+    ``2e6`` is accepted when it is a whole number)."""
+
+    def parse(text: str) -> int:
+        val = _integer(text, float_notation)
+        if minimum is not None and val < minimum or maximum is not None and val > maximum:
+            lo = "" if minimum is None else f">= {minimum}"
+            hi = "" if maximum is None else f"<= {maximum}"
+            raise argparse.ArgumentTypeError(f"expected an integer {' and '.join(x for x in (lo, hi) if x)}, got {val}")
+        return val
+
+    parse.__name__ = name
+    return parse
+
+
+#: An integer >= 1 (a count of episodes, runs, frames, threads, envs).
+positive_int = int_range(1, name="positive_int")
+#: An integer >= 0.
+nonneg_int = int_range(0, name="nonneg_int")
+#: A seed: an integer in ``[0, 2**32 - 1]``.
+seed_int = int_range(0, MAX_SEED, name="seed")
+
+
+def step_count(minimum: int = 1) -> Callable[[str], int]:
+    """An argparse ``type``: a whole number of agent-steps ``>= minimum``, also written
+    ``2e6``."""
+    return int_range(minimum, None, float_notation=True, name="step_count")
+
+
+def finite_float(minimum: float | None = None, maximum: float | None = None,
+                 max_inclusive: bool = True) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number in ``[minimum, maximum]`` (or
+    ``[minimum, maximum)`` with ``max_inclusive=False``); NaN and inf are rejected."""
+
+    def parse(text: str) -> float:
+        try:
+            val = float(str(text).strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(val):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if minimum is not None and val < minimum:
+            raise argparse.ArgumentTypeError(f"expected a number >= {minimum:g}, got {val:g}")
+        if maximum is not None and (val > maximum or (not max_inclusive and val == maximum)):
+            raise argparse.ArgumentTypeError(f"expected a number {'<=' if max_inclusive else '<'} {maximum:g}, "
+                                             f"got {val:g}")
+        return val
+
+    parse.__name__ = "finite_float"
+    return parse
+
+
+def float_list(minimum: float | None = None, allow_empty: bool = False) -> Callable[[str], list[float]]:
+    """An argparse ``type``: comma-separated finite numbers (``"0,0.02"``), each ``>= minimum``."""
+    one = finite_float(minimum)
+
+    def parse(text: str) -> list[float]:
+        items = [x for x in str(text).split(",") if x.strip()]
+        if not items and not allow_empty:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+        try:
+            return [one(x) for x in items]
+        except argparse.ArgumentTypeError as exc:
+            if len(items) == 1:
+                raise
+            raise argparse.ArgumentTypeError(f"{exc} in {text!r}") from None
+
+    parse.__name__ = "float_list"
+    return parse
+
+
+#: The tracker's alpha, one value (``>= 0``, finite).
+alpha_value = finite_float(0.0)
+#: The tracker's alphas, comma-separated (``0,0.02``).
+alpha_list = float_list(minimum=0.0)
+
+
+def add_alpha_args(p: argparse.ArgumentParser, default: list[float] | None,
+                   help_text: str = "the tracker's alpha(s), comma-separated", allow_empty: bool = False) -> None:
+    """``--alpha A[,A...]``, the one name of the tracker's alphas in every command
+    (``--alphas`` is accepted as a hidden alias)."""
+    kind = float_list(minimum=0.0, allow_empty=allow_empty)
+    p.add_argument("--alpha", dest="alpha", type=kind, default=default, metavar="A[,A...]", help=help_text)
+    p.add_argument("--alphas", dest="alpha", type=kind, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
+def check_out_dir(path: str | Path, what: str = "output folder") -> Path:
+    """``path`` if a folder can be created or written there: not a file, not under a file.
+    Nothing is created. Raises :class:`InputError`."""
+    p = Path(path)
+    if not str(path).strip():
+        raise InputError(f"the {what} must be a path, got {str(path)!r}")
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise InputError(f"{what} {p}: {q} is a file, not a folder" if q != p
+                                 else f"{what} {p} is a file, not a folder")
+            if not os.access(q, os.W_OK | os.X_OK):
+                raise InputError(f"{what} {p}: cannot write into {q}")
+            break
+    return p
+
+
+def out_dir(text: str) -> Path:
+    """An argparse ``type``: an output folder (see :func:`check_out_dir`)."""
+    try:
+        return check_out_dir(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def out_file(text: str) -> Path:
+    """An argparse ``type``: an output file: not a folder, its folder creatable."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{p} is a folder, not a file")
+    try:
+        check_out_dir(p.parent)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return p
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Help that appends each option's default (unless it is empty, ``None``/``False`` or
+    already stated), lists written as on the command line (``0,0.02``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (
+            "default" in text
+            or d is None
+            or d is False
+            or d is argparse.SUPPRESS
+            or (isinstance(d, (list, tuple)) and not d)
+            or not (action.option_strings or action.nargs in ("?", "*"))
+        ):
+            return text
+        shown = ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in d) if isinstance(d, (list, tuple)) \
+            else (f"{d:g}" if isinstance(d, float) else str(d))
+        return f"{text} (default: {shown.replace('%', '%%')})".lstrip()
+
+
+# ------------------------------------------------------------------------ env config
 def parse_value(text: str) -> Any:
     """A ``--set`` value: JSON if it parses (numbers, true/false, null), else a string."""
     try:
@@ -41,90 +220,117 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def positive_int(text: str) -> int:
-    """An argparse ``type``: an integer >= 1 (a count of episodes, runs, frames, threads)."""
+def read_text(path: str | Path, what: str = "file") -> str:
+    """A user-given UTF-8 text file; :class:`InputError` if it is missing, a folder,
+    unreadable or not text."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{what} {p} is a folder, not a file")
+    if not p.is_file():
+        raise InputError(f"{what} not found: {p}")
     try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if val < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {val}")
-    return val
-
-
-def float_list(minimum: float | None = None, allow_empty: bool = False) -> Callable[[str], list[float]]:
-    """An argparse ``type``: comma-separated numbers (``"0,0.02"``), each ``>= minimum``."""
-
-    def parse(text: str) -> list[float]:
-        try:
-            vals = [float(x) for x in text.split(",") if x.strip()]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-        if not vals and not allow_empty:
-            raise argparse.ArgumentTypeError("expected at least one number")
-        if minimum is not None and any(v < minimum for v in vals):
-            raise argparse.ArgumentTypeError(f"every value must be >= {minimum:g}, got {text!r}")
-        return vals
-
-    return parse
+        return p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {p} is not UTF-8 text") from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {p}: {exc.strerror or exc}") from None
 
 
 def add_env_args(p: argparse.ArgumentParser) -> None:
     """``--config FILE.json`` and repeated ``--set key=value`` env-config overrides."""
-    p.add_argument("--config", type=Path, default=None, help="env config JSON file")
+    p.add_argument("--config", type=Path, default=None, help="env config JSON file (an object of config fields)")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override an env config field, e.g. --set n_uavs=5 (repeatable)",
+        help="override an env config field, e.g. --set n_uavs=5 (repeatable; JSON values)",
     )
 
 
-def env_overrides(config: Path | None, overrides: Sequence[str]) -> dict[str, Any]:
-    """The fields given by a ``--config`` JSON file, then by ``--set KEY=VALUE`` items."""
+def _user_overrides(config: Path | None, overrides: Sequence[str]) -> tuple[dict[str, Any], dict[str, str]]:
+    """The fields given by ``--config`` then ``--set``, and where each came from."""
     data: dict[str, Any] = {}
+    origin: dict[str, str] = {}
     if config is not None:
-        if not Path(config).is_file():
-            raise InputError(f"config file not found: {config}")
+        text = read_text(config, "config file")
         try:
-            loaded = json.loads(Path(config).read_text())
+            loaded = json.loads(text)
         except json.JSONDecodeError as exc:
             raise InputError(f"config file {config} is not valid JSON: {exc}") from None
         if not isinstance(loaded, dict):
             raise InputError(f"config file {config} must hold a JSON object, got {type(loaded).__name__}")
         data.update(loaded)
+        origin.update({k: f"--config {config}" for k in loaded})
     for item in overrides:
         if "=" not in item:
             raise InputError(f"--set expects KEY=VALUE, got {item!r}")
         k, v = item.split("=", 1)
+        if not k.strip():
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
         data[k.strip()] = parse_value(v.strip())
-    return data
+        origin[k.strip()] = "--set"
+    return data, origin
+
+
+def env_overrides(config: Path | None, overrides: Sequence[str]) -> dict[str, Any]:
+    """The fields given by a ``--config`` JSON file, then by ``--set KEY=VALUE`` items."""
+    return _user_overrides(config, overrides)[0]
+
+
+def env_config_from_mapping(data: Any, source: str = "env config"):
+    """A :class:`~uav_pursuit_env.config.UAVPursuitConfig` from a mapping of fields; any
+    invalid field is a :class:`~uav_pursuit_env.errors.ConfigError` naming ``source``."""
+    from .config import UAVPursuitConfig
+
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"invalid {source}: expected a mapping of config fields, got {type(data).__name__}")
+    try:
+        return UAVPursuitConfig.from_dict(dict(data))
+    except (TypeError, ValueError, ArithmeticError) as exc:
+        msg = str(exc)
+        bad = [k for k, v in data.items() if isinstance(v, float) and not math.isfinite(v)]
+        if bad and not any(k in msg for k in data):
+            msg = f"{', '.join(f'{k}={data[k]!r}' for k in bad)}: {msg}"
+        raise ConfigError(f"invalid {source}: {msg}") from exc
+
+
+def note(text: str) -> None:
+    """A ``note: ...`` line on stderr (a setting that was adjusted or ignored)."""
+    print(f"note: {text}", file=sys.stderr)
 
 
 def env_config_from_args(
     args: argparse.Namespace,
     defaults: Mapping[str, Any] | None = None,
     forced: Mapping[str, Any] | None = None,
+    forced_by: str = "this command",
+    ignored: Mapping[str, str] | None = None,
 ):
     """The env config of a command: ``defaults`` (the command's or a file's) < ``--config``
     < ``--set`` < ``forced`` (what the command fixes, e.g. the head-on scenario).
 
+    A ``--config``/``--set`` value that ``forced`` replaces by another, or a key listed in
+    ``ignored`` (key -> why), is reported on stderr as ``note: ...``.
+
     Raises :class:`~uav_pursuit_env.errors.InputError` for a missing or malformed file or
     ``--set`` item and :class:`~uav_pursuit_env.errors.ConfigError` for an invalid config.
     """
-    from .config import UAVPursuitConfig
-
+    user, origin = _user_overrides(args.config, args.overrides)
+    for k, v in (forced or {}).items():
+        if k in user and user[k] != v:
+            note(f"{forced_by} sets {k}={v!r}; ignoring {origin[k]} {k}={user[k]!r}")
+    for k, why in (ignored or {}).items():
+        if k in user:
+            note(f"{why}; ignoring {origin[k]} {k}={user[k]!r}")
     data = dict(defaults or {})
-    data.update(env_overrides(args.config, args.overrides))
+    data.update(user)
     data.update(forced or {})
-    try:
-        return UAVPursuitConfig.from_dict(data)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"invalid env config: {exc}") from exc
+    return env_config_from_mapping(data)
 
 
+# ------------------------------------------------------------------------ output
 def prepare_out(path: str | Path, **resolved: Any) -> Path:
     """Create the output folder and write ``config.json`` with the resolved settings
-    (a config object is written as its dict)."""
-    out = Path(path)
+    (a config object is written as its dict). Call it after every input was checked."""
+    out = check_out_dir(path)
     out.mkdir(parents=True, exist_ok=True)
     blob = {k: (v.to_dict() if hasattr(v, "to_dict") else v) for k, v in resolved.items()}
     (out / "config.json").write_text(json.dumps(blob, indent=2, sort_keys=True, default=str) + "\n")
@@ -148,11 +354,34 @@ def report_errors(run: Callable[[], int | None]) -> int:
     try:
         return int(run() or 0)
     except KeyboardInterrupt as exc:
-        print(f"interrupted: {exc}" if str(exc) else "interrupted", file=sys.stderr)
+        msg = f"interrupted: {exc}" if str(exc) else "interrupted"
+        try:  # a second Ctrl-C while reporting the first must not print a traceback
+            print(msg, file=sys.stderr)
+        except (KeyboardInterrupt, OSError):
+            pass
         return EXIT_INTERRUPTED
     except ModuleNotFoundError as exc:
         print(f"error: {exc} (install the extras: pip install 'uav-pursuit[all]')", file=sys.stderr)
         return EXIT_USAGE
     except (UAVPursuitError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+
+
+def exit_status(status: int, process_entry: bool) -> int:
+    """``status``, unchanged. After an interrupt in the process's own entry point, further
+    Ctrl-C is ignored while the interpreter exits (so a late press cannot print a traceback
+    from the shutdown)."""
+    if status == EXIT_INTERRUPTED and process_entry:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return status
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.strerror}: {exc.filename}"
+    return " ".join(str(exc).split())

@@ -11,6 +11,7 @@ A *policy* maps a batch of observations ``(E, N, D)`` to actions ``(E, N, 2)``.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -76,7 +77,12 @@ def rollout(
     progress: bool = False,
     desc: str = "rollout",
 ) -> RolloutResult:
-    """Run ``policy`` for one full episode per seed, all envs batched in one core."""
+    """Run ``policy`` for one full episode per seed, all envs batched in one core.
+
+    ``progress``: on a terminal, a progress bar in episodes (all episodes run together, so
+    it advances by the share of ``max_cycles`` done and jumps when one ends early) that
+    stays on screen; otherwise one summary line ``desc: N episodes in S s`` on stderr, so a
+    log keeps a record."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("the suite needs at least one seed")
@@ -88,12 +94,8 @@ def rollout(
     alive = np.ones(E, dtype=bool)
     final = None
     t_policy = 0.0
-    steps = range(cfg.max_cycles)
-    if progress:
-        from tqdm.auto import tqdm
-
-        steps = tqdm(steps, desc=desc, leave=False)
-    for _ in steps:
+    bar = _EpisodeProgress(desc, E, cfg.max_cycles) if progress else None
+    for _ in range(cfg.max_cycles):
         t0 = time.perf_counter()
         act = np.asarray(policy(obs), dtype=np.float64).reshape(E, N, 2)
         t_policy += time.perf_counter() - t0
@@ -113,8 +115,12 @@ def rollout(
                 for k in final:
                     final[k][done] = m[k][done]
             alive &= ~done
+        if bar is not None:
+            bar.update(core.steps, alive)
         if not alive.any():
             break
+    if bar is not None:
+        bar.close()
     m = final if final is not None else core.metrics()
     return RolloutResult(
         tracking_cost=m["tracking_cost"].mean(-1),
@@ -128,6 +134,32 @@ def rollout(
         uav_vel=np.stack(traj_v) if record else None,
         target_pos=np.stack(traj_t) if record else None,
     )
+
+
+class _EpisodeProgress:
+    """Progress of a batched rollout counted in episodes (see :func:`rollout`)."""
+
+    def __init__(self, desc: str, episodes: int, max_cycles: int):
+        self.desc, self.episodes, self.max_cycles = desc, episodes, max(1, int(max_cycles))
+        self.t0 = time.perf_counter()
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=episodes, desc=desc, unit="episode", leave=True,
+                            bar_format="{l_bar}{bar}| {n:.0f}/{total_fmt} episodes [{elapsed}<{remaining}]")
+
+    def update(self, steps: np.ndarray, alive: np.ndarray) -> None:
+        if self.bar is not None:
+            done = float(np.sum(np.where(alive, np.minimum(steps, self.max_cycles) / self.max_cycles, 1.0)))
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.update(self.episodes - self.bar.n)
+            self.bar.close()
+        else:
+            print(f"{self.desc}: {self.episodes} episodes in {time.perf_counter() - self.t0:.2f} s", file=sys.stderr)
 
 
 def episode_frames(cfg: UAVPursuitConfig, result: RolloutResult, episode: int = 0, every: int = 1):
