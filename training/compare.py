@@ -2,7 +2,7 @@
 
 Usage (``uav-pursuit compare``)::
 
-    uav-pursuit compare --suite random_2uav --alphas 0,0.01,0.02,0.05 \\
+    uav-pursuit compare --suite random_2uav --alpha 0,0.01,0.02,0.05 \\
         --models ppo_2uav_worst_case,runs/my_run --out results/compare
     uav-pursuit compare --demo          # what `make demo` runs
 
@@ -31,7 +31,17 @@ from typing import Any
 
 import numpy as np
 
-from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
+from uav_pursuit_env.cli_args import (
+    add_alpha_args,
+    add_env_args,
+    env_config_from_args,
+    finite_float,
+    note,
+    out_dir,
+    positive_int,
+    prepare_out,
+    read_text,
+)
 from uav_pursuit_env.errors import InputError
 from uav_pursuit_env.results import (
     TABLE_NOTE,
@@ -47,17 +57,30 @@ DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
 DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
 DEMO_SUITES = ("random_2uav", "head_on", "random_5uav")
 REF_ALPHA = 0.02
+DEFAULT_SUITE = "random_2uav"
+DEFAULT_ALPHAS = (0.0, 0.01, 0.02, 0.05)
+
+EPILOG = (
+    "Security: a model's .zip and vecnormalize.pkl hold Python pickles, and loading a pickle can run "
+    "arbitrary code. Load only models you trust. Files are read only from the paths you name "
+    "(a shipped name is looked up only in training/pretrained/), and shipped models are checked "
+    "against training/pretrained/SHA256SUMS before loading."
+)
 
 
 def load_suite(name_or_path: str | Path) -> dict[str, Any]:
-    p = Path(name_or_path)
+    """A suite by path, or by bundled name (a plain name, looked up in ``training/suites``)."""
+    text = str(name_or_path)
+    p = Path(text)
     if not p.exists():
-        p = SUITES / f"{name_or_path}.json"
-    if not p.exists():
-        names = sorted(f.stem for f in SUITES.glob("*.json"))
-        raise InputError(f"unknown suite {name_or_path!r}; bundled: {', '.join(names)}")
+        plain = text and Path(text).name == text and ".." not in text
+        p = SUITES / f"{text}.json"
+        if not plain or not p.is_file():
+            names = sorted(f.stem for f in SUITES.glob("*.json"))
+            raise InputError(f"unknown suite {text!r}; bundled: {', '.join(names)} (or a JSON path)")
+    text = read_text(p, "suite")
     try:
-        suite = json.loads(p.read_text())
+        suite = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"suite {p} is not valid JSON: {exc}") from None
     if not isinstance(suite, dict):
@@ -85,23 +108,25 @@ class Entry:
 
 
 def add_compare_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--suite", default="random_2uav", help="suite name in training/suites or a JSON path")
-    p.add_argument("--alphas", type=float_list(minimum=0.0, allow_empty=True), default=[0.0, 0.01, 0.02, 0.05],
-                   help="tracker alphas, comma-separated ('' for none; default 0,0.01,0.02,0.05)")
-    p.add_argument("--r-th", type=float, default=1000.0, help="tracker's activation radius (m)")
+    p.add_argument("--suite", default=None,
+                   help=f"suite name in training/suites or a JSON path (default: {DEFAULT_SUITE})")
+    add_alpha_args(p, None, "the tracker's alphas, comma-separated, '' for none "
+                   f"(default: {','.join(f'{a:g}' for a in DEFAULT_ALPHAS)})", allow_empty=True)
+    p.add_argument("--r-th", type=finite_float(0.0), default=1000.0, help="tracker's activation radius (m)")
     p.add_argument(
         "--models",
         default="",
-        help="learned models: run folders, zips or pretrained names, comma-separated",
+        help="learned models: run folders, zips or pretrained names, comma-separated (see the security note below)",
     )
     p.add_argument("--episodes", type=positive_int, default=None, help="use only the suite's first N seeds")
-    p.add_argument("--out", type=Path, default=None, help="default results/compare/<suite>")
+    p.add_argument("--out", type=out_dir, default=None, help="output folder (default: results/compare/<suite>)")
     p.add_argument("--no-gif", action="store_true", help="skip the animations")
     p.add_argument("--gif-every", type=positive_int, default=2, help="keep every n-th frame in the GIFs")
     p.add_argument(
         "--demo",
         action="store_true",
-        help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav",
+        help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav "
+        "(output: results/compare_demo/)",
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_env_args(p)
@@ -253,28 +278,40 @@ def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool, note: 
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Resolve every suite, config and model first (so bad input writes nothing), then run."""
     import torch
 
-    from .policy import PRETRAINED, LearnedPolicy
+    from .policy import LearnedPolicy, pretrained_names
 
     torch.set_num_threads(max(1, int(args.threads)))
     if args.demo:
+        given = [f for f, v in (("--suite", args.suite), ("--alpha", args.alpha), ("--models", args.models)) if v]
+        if given:
+            note(f"--demo runs its own suites, alphas and models; ignoring {', '.join(given)}")
         out_root = args.out or Path("results/compare_demo")
-        models = [LearnedPolicy(m) for m in DEMO_MODELS if (PRETRAINED / m / "model.zip").exists()]
-        missing = [m for m in DEMO_MODELS if not (PRETRAINED / m / "model.zip").exists()]
+        shipped = pretrained_names()
+        models = [LearnedPolicy(m) for m in DEMO_MODELS if m in shipped]
+        missing = [m for m in DEMO_MODELS if m not in shipped]
         if missing:
             print(f"note: pretrained model(s) not shipped: {', '.join(missing)}", file=sys.stderr)
-        jobs = [(name, out_root / name) for name in DEMO_SUITES]
+        names = [(name, out_root / name) for name in DEMO_SUITES]
         alphas = list(DEMO_ALPHAS)
     else:
-        models = [m.strip() for m in args.models.split(",") if m.strip()]
-        alphas = list(args.alphas)
-        jobs = [(args.suite, args.out)]
-    all_rows = []
-    for name, out in jobs:
+        models = [LearnedPolicy(m.strip()) for m in args.models.split(",") if m.strip()]
+        alphas = list(DEFAULT_ALPHAS if args.alpha is None else args.alpha)
+        names = [(args.suite or DEFAULT_SUITE, args.out)]
+    jobs = []
+    for name, out in names:
         suite = load_suite(name)
         cfg = env_config_from_args(args, defaults=suite["env"])
-        out = Path(out or Path("results/compare") / _safe(suite["name"]))
+        for a in alphas:
+            try:
+                _tracker(cfg, a, args.r_th)
+            except ValueError as exc:
+                raise InputError(f"the tracker rejects these settings: {exc}") from None
+        jobs.append((suite, cfg, Path(out or Path("results/compare") / _safe(suite["name"]))))
+    all_rows = []
+    for suite, cfg, out in jobs:
         t0 = time.perf_counter()
         rows = compare_suite(
             suite,
@@ -295,7 +332,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
     if args.demo:
-        parts = [(out / "results.md").read_text() for _, out in jobs]
+        parts = [(out / "results.md").read_text() for _, _, out in jobs]
         (out_root / "summary.md").write_text("\n".join(parts))
         print(f"wrote {out_root}/summary.md")
     return all_rows

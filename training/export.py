@@ -4,7 +4,8 @@
 
 Copies ``model.zip``, ``vecnormalize.pkl`` (if any), ``config.yaml``/``config.json`` and
 ``train_info.json``, and writes ``TRAINING.md`` with the exact command, seed, wall time
-and throughput, so the shipped model can be reproduced with this repo's ``train``.
+and throughput, so the shipped model can be reproduced with this repo's ``train``, and
+updates the model's entries in ``training/pretrained/SHA256SUMS`` (which loading checks).
 Checkpoints and TensorBoard logs stay in the run folder.
 """
 
@@ -18,7 +19,7 @@ from pathlib import Path
 from uav_pursuit_env.cli_args import report_errors
 from uav_pursuit_env.errors import InputError
 
-from .policy import PRETRAINED
+from .policy import PRETRAINED, is_pretrained_name, write_manifest
 from .runs import read_run_config
 
 
@@ -29,8 +30,8 @@ def export(run_dir: Path, name: str, note: str = "") -> Path:
     cfg = read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed", "command"))
     if not (run_dir / "train_info.json").is_file():
         raise InputError(f"{run_dir} has no train_info.json")
-    if not name or Path(name).name != name or name in (".", ".."):
-        raise InputError(f"the export name must be a plain folder name, got {name!r}")
+    if not is_pretrained_name(name):
+        raise InputError(f"the export name must be a plain folder name (letters, digits, _ . -), got {name!r}")
     dest = PRETRAINED / name
     dest.mkdir(parents=True, exist_ok=True)
     for f in ("model.zip", "vecnormalize.pkl", "config.yaml", "config.json", "train_info.json"):
@@ -60,6 +61,7 @@ def export(run_dir: Path, name: str, note: str = "") -> Path:
     if note:
         lines += ["", note]
     (dest / "TRAINING.md").write_text("\n".join(lines) + "\n")
+    write_manifest([name])
     return dest
 
 

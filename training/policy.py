@@ -2,13 +2,25 @@
 
 ``LearnedPolicy(path)`` accepts a run folder or a pretrained folder (``model.zip`` with
 ``config.yaml`` and, if the run normalised observations, ``vecnormalize.pkl`` beside it),
-a checkpoint zip (its ``vecnormalize_<steps>.pkl`` is picked up), or a pretrained name
-(``ppo_2uav_worst_case`` → ``training/pretrained/ppo_2uav_worst_case``).
+a checkpoint zip (its ``vecnormalize_<steps>.pkl`` is picked up, and the run's
+``config.yaml`` two levels up), or a pretrained name (``ppo_2uav_worst_case`` →
+``training/pretrained/ppo_2uav_worst_case``).
+
+**Security.** An SB3 ``.zip`` and a ``vecnormalize.pkl`` hold Python pickles, and loading a
+pickle can run arbitrary code: load only models you trust. So that nothing else gets
+loaded, files are read only from the path the user named (the model, and its
+``vecnormalize*.pkl`` and ``config.yaml`` in that folder; nothing is globbed), a pretrained
+name is a plain folder name (no path separator, no ``..``) looked up only inside
+``training/pretrained/``, and every shipped model's files are checked against the sha256
+manifest ``training/pretrained/SHA256SUMS`` before anything is unpickled (a mismatch is an
+:class:`~uav_pursuit_env.errors.InputError`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -20,24 +32,117 @@ from .algos import DEFAULT_ALGO, algo_class
 from .runs import CKPT_RE, read_run_config, vecnormalize_path
 
 PRETRAINED = Path(__file__).parent / "pretrained"
+#: The manifest's file name in :data:`PRETRAINED` (``sha256sum`` format).
+MANIFEST_NAME = "SHA256SUMS"
+#: The files of a shipped model that the manifest covers (what loading reads).
+VERIFIED_FILES = ("model.zip", "vecnormalize.pkl", "config.yaml")
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def is_pretrained_name(text: str) -> bool:
+    """A plain folder name: letters, digits, ``_ . -``; no separator, no ``..``."""
+    return bool(_NAME_RE.match(text)) and ".." not in text
+
+
+def pretrained_names() -> list[str]:
+    """The shipped models (folders of :data:`PRETRAINED` holding a ``model.zip``)."""
+    if not PRETRAINED.is_dir():
+        return []
+    return sorted(d.name for d in PRETRAINED.iterdir() if (d / "model.zip").is_file() and is_pretrained_name(d.name))
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(root: Path | None = None) -> dict[str, str]:
+    """``relative path -> sha256`` from ``root/SHA256SUMS`` (default :data:`PRETRAINED`)."""
+    path = Path(root or PRETRAINED) / MANIFEST_NAME
+    if not path.is_file():
+        raise InputError(f"{path} is missing: the shipped models cannot be verified")
+    out = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        digest, _, name = line.partition("  ")
+        if len(digest) != 64 or not name:
+            raise InputError(f"{path}:{n}: expected '<sha256>  <path>', got {line!r}")
+        out[name.strip()] = digest.lower()
+    return out
+
+
+def write_manifest(names: list[str] | None = None, root: Path | None = None) -> Path:
+    """Update the manifest entries of the models ``names`` (default: every shipped model)
+    from their current files, keeping the other entries; return the manifest path."""
+    root = Path(root or PRETRAINED)
+    path = root / MANIFEST_NAME
+    entries = read_manifest(root) if path.is_file() else {}
+    for name in names if names is not None else pretrained_names():
+        entries = {k: v for k, v in entries.items() if not k.startswith(f"{name}/")}
+        for f in VERIFIED_FILES:
+            if (root / name / f).is_file():
+                entries[f"{name}/{f}"] = sha256(root / name / f)
+    path.write_text("".join(f"{v}  {k}\n" for k, v in sorted(entries.items())))
+    return path
+
+
+def _inside_pretrained(p: Path) -> Path | None:
+    """The shipped model folder holding ``p``, if ``p`` lies inside :data:`PRETRAINED`."""
+    try:
+        rel = p.resolve().relative_to(PRETRAINED.resolve())
+    except ValueError:
+        return None
+    return PRETRAINED / rel.parts[0] if rel.parts else None
+
+
+def verify_pretrained(folder: Path) -> None:
+    """Check a shipped model's files against the manifest (before anything is unpickled)."""
+    manifest = read_manifest()
+    name = folder.name
+    for f in VERIFIED_FILES:
+        path = folder / f
+        key = f"{name}/{f}"
+        if not path.is_file():
+            if key in manifest:
+                raise InputError(f"shipped model {name}: {f} is missing (listed in {MANIFEST_NAME})")
+            continue
+        if key not in manifest:
+            raise InputError(f"shipped model {name}: {f} is not in {PRETRAINED / MANIFEST_NAME}; refusing to load it")
+        if sha256(path) != manifest[key]:
+            raise InputError(
+                f"shipped model {name}: the sha256 of {f} does not match {PRETRAINED / MANIFEST_NAME} "
+                "(modified or corrupt file); refusing to load it"
+            )
 
 
 def resolve_model_path(path: str | Path) -> tuple[Path, Path | None, Path]:
-    """``(model.zip, vecnormalize.pkl or None, folder holding config.yaml)``."""
-    p = Path(path)
-    if not p.exists() and (PRETRAINED / str(path)).exists():
-        p = PRETRAINED / str(path)
+    """``(model.zip, vecnormalize.pkl or None, folder holding config.yaml)``.
+
+    ``path`` is an existing run folder or model ``.zip`` (as named), else a pretrained name
+    (see :func:`is_pretrained_name`) inside :data:`PRETRAINED`."""
+    text = str(path)
+    p = Path(text)
+    if not p.exists():
+        if not (is_pretrained_name(text) and (PRETRAINED / text / "model.zip").is_file()):
+            names = ", ".join(pretrained_names()) or "none shipped"
+            raise InputError(f"model not found: {text} (a run folder, a model .zip or a pretrained name: {names})")
+        p = PRETRAINED / text
     if p.is_dir():
         model, folder = p / "model.zip", p
-    elif p.suffix == ".zip":
+    elif p.suffix == ".zip" and p.is_file():
         model = p
-        folder = p.parent.parent if CKPT_RE.match(p.name) else p.parent  # checkpoints/ckpt_<steps>.zip
+        in_ckpts = CKPT_RE.match(p.name) and p.parent.name == "checkpoints"
+        folder = p.parent.parent if in_ckpts else p.parent  # RUN_DIR/checkpoints/ckpt_<steps>.zip
     else:
-        raise InputError(f"model not found: {path} (a run folder, a model .zip or a pretrained name)")
-    if not model.exists():
+        raise InputError(f"not a model: {text} (a run folder, a model .zip or a pretrained name)")
+    if not model.is_file():
         raise InputError(f"model not found: {model}")
     vn = vecnormalize_path(model)
-    return model, (vn if vn.exists() else None), folder
+    return model, (vn if vn.is_file() else None), folder
 
 
 class LearnedPolicy:
@@ -45,6 +150,9 @@ class LearnedPolicy:
 
     def __init__(self, path: str | Path, name: str | None = None):
         model_path, vn_path, folder = resolve_model_path(path)
+        shipped = _inside_pretrained(model_path)
+        if shipped is not None:
+            verify_pretrained(shipped)
         self.path = model_path
         self.run_config: dict[str, Any] = {}
         if (folder / "config.yaml").exists():
@@ -72,15 +180,12 @@ class LearnedPolicy:
     @property
     def env_config(self):
         """The env config the model was trained on (``None`` if unknown)."""
-        from uav_pursuit_env import UAVPursuitConfig
+        from uav_pursuit_env.cli_args import env_config_from_mapping
 
         env = self.run_config.get("env")
         if not env:
             return None
-        try:
-            return UAVPursuitConfig.from_dict(env)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{self.name}: the env config it was trained with is invalid here: {exc}") from exc
+        return env_config_from_mapping(env, f"env config {self.name} was trained with")
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_mean is None:

@@ -1,6 +1,6 @@
 """``uav-pursuit render``: one episode of a policy as a GIF/MP4, a trajectory plot and its
-metrics. It sits on the top floor because its default policy, the scripted tracker, comes
-from :mod:`baselines`."""
+metrics. It sits on the top floor because its policies come from :mod:`baselines` (the
+scripted tracker) and :mod:`training` (a trained model)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,29 @@ import argparse
 import json
 from pathlib import Path
 
-from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, positive_int, prepare_out
+from uav_pursuit_env.cli_args import (
+    add_env_args,
+    alpha_value,
+    env_config_from_args,
+    note,
+    out_dir,
+    positive_int,
+    prepare_out,
+    seed_int,
+)
 from uav_pursuit_env.errors import InputError
 
+#: The built-in policies; anything else given to ``--policy`` is a trained model.
 POLICIES = ("tracker", "zero", "random")
+DEFAULT_ALPHA = 0.02
+
+EPILOG = (
+    "--policy also takes a trained model: a run folder, a model .zip or a shipped name "
+    "(training/pretrained/<name>); its env config is the default, --config/--set override it. "
+    "Security: a model's .zip and vecnormalize.pkl hold Python pickles, and loading a pickle can "
+    "run arbitrary code. Load only models you trust; shipped models are checked against "
+    "training/pretrained/SHA256SUMS before loading."
+)
 
 
 def make_policy(name: str, cfg, alpha: float, seed: int):
@@ -21,25 +40,64 @@ def make_policy(name: str, cfg, alpha: float, seed: int):
     if name == "tracker":
         from baselines import CollisionAvoidanceTracker
 
-        return CollisionAvoidanceTracker(cfg, alpha=alpha).act_batch
+        try:
+            return CollisionAvoidanceTracker(cfg, alpha=alpha).act_batch
+        except ValueError as exc:
+            raise InputError(f"the tracker rejects these settings: {exc}") from None
     if name == "random":
         rng = np.random.default_rng(seed)
         return lambda o: rng.uniform(-1, 1, o.shape[:-1] + (2,))
     if name == "zero":
         return lambda o: np.zeros(o.shape[:-1] + (2,))
-    raise InputError(f"unknown policy {name!r}; one of {POLICIES}")
+    raise InputError(f"unknown policy {name!r}; one of {POLICIES} or a trained model")
+
+
+def _policy_arg(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(POLICIES)} or a trained model, got ''")
+    return text
+
+
+def _learned(name: str):
+    """The trained model ``name`` (a run folder, a .zip or a shipped name)."""
+    from training.policy import LearnedPolicy, pretrained_names
+
+    try:
+        return LearnedPolicy(name)
+    except InputError as exc:
+        if Path(name).exists() or name in pretrained_names():
+            raise
+        raise InputError(f"--policy {name!r} is none of {', '.join(POLICIES)}, an existing run folder or model .zip, "
+                         f"or a shipped model ({', '.join(pretrained_names()) or 'none shipped'})") from exc
 
 
 def _render(args: argparse.Namespace, argv: list[str]) -> int:
+    from uav_pursuit_env.core import obs_dim
     from uav_pursuit_env.render import plot_trajectories, save_animation
+    from uav_pursuit_env.results import tracker_label
     from uav_pursuit_env.rollout import episode_frames, rollout
 
-    cfg = env_config_from_args(args)
-    policy = make_policy(args.policy, cfg, args.alpha, args.seed)
-    out = prepare_out(args.out, env=cfg, policy=args.policy, alpha=args.alpha, seed=args.seed)
+    alpha = DEFAULT_ALPHA if args.alpha is None else args.alpha
+    if args.policy in POLICIES:
+        cfg = env_config_from_args(args)
+        policy = make_policy(args.policy, cfg, alpha, args.seed)
+        label = tracker_label(alpha) if args.policy == "tracker" else args.policy
+        source = args.policy
+    else:
+        lp = _learned(args.policy)
+        trained = lp.env_config
+        cfg = env_config_from_args(args, defaults=trained.to_dict() if trained is not None else None)
+        if obs_dim(cfg) != lp.obs_dim:
+            raise InputError(f"{lp.name} expects {lp.obs_dim} observation features, this env config gives "
+                             f"{obs_dim(cfg)} (another n_uavs/k_neighbors than it was trained with?)")
+        policy, label, source = lp, lp.name, str(lp.path)
+    if args.alpha is not None and args.policy != "tracker":
+        note(f"--alpha applies to the tracker only; ignoring --alpha {args.alpha:g} for {label}")
+    out = prepare_out(args.out, env=cfg, policy=source, alpha=alpha if args.policy == "tracker" else None,
+                      seed=args.seed)
     res = rollout(cfg, policy, [args.seed], record=True)
     save_animation(episode_frames(cfg, res, 0, every=args.every), out / f"episode.{args.format}", fps=args.fps)
-    title = f"{args.policy}, seed {args.seed}"
+    title = f"{label}, seed {args.seed}"
     plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], out / "trajectory.png", title=title)
     (out / "metrics.json").write_text(json.dumps(res.summary(), indent=2) + "\n")
     print(json.dumps(res.summary(), indent=2))
@@ -48,13 +106,17 @@ def _render(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def add_subcommands(sub) -> None:
-    p = sub.add_parser("render", help="roll out one episode and write a GIF/MP4 and a trajectory plot")
+    p = sub.add_parser("render", help="roll out one episode and write a GIF/MP4 and a trajectory plot",
+                       description="Roll out one episode of a policy; write a GIF/MP4, a trajectory plot and "
+                                   "its metrics.", epilog=EPILOG)
     add_env_args(p)
-    p.add_argument("--policy", choices=POLICIES, default="tracker")
-    p.add_argument("--alpha", type=float, default=0.02, help="tracker's alpha")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", type=_policy_arg, default="tracker", metavar="POLICY",
+                   help=f"{', '.join(POLICIES)}, or a trained model (run folder, .zip or shipped name)")
+    p.add_argument("--alpha", type=alpha_value, default=None, help=f"tracker's alpha (default: {DEFAULT_ALPHA:g})")
+    p.add_argument("--alphas", dest="alpha", type=alpha_value, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    p.add_argument("--seed", type=seed_int, default=0, help="the episode's seed")
     p.add_argument("--every", type=positive_int, default=1, help="keep every n-th frame")
-    p.add_argument("--fps", type=positive_int, default=10)
-    p.add_argument("--format", choices=["gif", "mp4"], default="gif")
-    p.add_argument("--out", type=Path, default=Path("results/render"))
+    p.add_argument("--fps", type=positive_int, default=10, help="frames per second of the animation")
+    p.add_argument("--format", choices=["gif", "mp4"], default="gif", help="animation format")
+    p.add_argument("--out", type=out_dir, default=Path("results/render"), help="output folder")
     p.set_defaults(func=_render)
