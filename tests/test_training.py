@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
 from training import hyperparams as H  # noqa: E402
+from training.runs import checkpoints  # noqa: E402
 from training.train import latest_checkpoint, main  # noqa: E402
 from uav_pursuit_env.errors import ConfigError, InputError  # noqa: E402
 
@@ -111,25 +112,29 @@ def test_resume_missing_or_corrupt_checkpoint_is_a_clear_error(tiny_run, tmp_pat
     with pytest.raises(InputError, match="no checkpoint"):
         _run(["--resume", str(run)])
     shutil.copytree(tiny_run / "checkpoints", run / "checkpoints")
-    steps, ck = latest_checkpoint(run)
-    ck.with_name(f"vecnormalize_{steps:012d}.pkl").rename(tmp_path / "vn.pkl")
-    with pytest.raises(InputError, match="VecNormalize stats .* missing"):
-        _run(["--resume", str(run)])
-    (tmp_path / "vn.pkl").rename(ck.with_name(f"vecnormalize_{steps:012d}.pkl"))
-    ck.write_bytes(b"not a zip file")
+    for vn in (run / "checkpoints").glob("vecnormalize_*.pkl"):  # every checkpoint lacks its stats
+        vn.rename(tmp_path / vn.name)
     before = _snapshot(run)
-    with pytest.raises(InputError, match="corrupt"):
+    with pytest.raises(InputError, match="no intact checkpoint.*VecNormalize stats .* missing"):
+        _run(["--resume", str(run), "--total-timesteps", "4096"])
+    assert _snapshot(run) == before
+    for vn in tmp_path.glob("vecnormalize_*.pkl"):
+        vn.rename(run / "checkpoints" / vn.name)
+    for _, ck in checkpoints(run):
+        ck.write_bytes(b"not a zip file")
+    before = _snapshot(run)
+    with pytest.raises(InputError, match="no intact checkpoint.*not a readable SB3 model"):
         _run(["--resume", str(run), "--total-timesteps", "4096"])
     assert _snapshot(run) == before  # nothing written, not even config.yaml
     # the command reports it in one line, exit status 2
     capsys.readouterr()
-    assert main(["--resume", str(run)]) == 2
+    assert main(["--resume", str(run), "--total-timesteps", "4096"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: cannot resume: checkpoint") and err.count("\n") == 1
+    assert err.startswith("error: cannot resume: no intact checkpoint") and err.count("\n") == 1
 
 
 def test_new_run_refuses_to_overwrite_or_bad_hyperparameters(tiny_run, tmp_path):
-    with pytest.raises(InputError, match="already holds a run"):
+    with pytest.raises(InputError, match="already holds a run.*--overwrite"):
         _run(["--out", str(tiny_run), "--total-timesteps", "64"])
     (tmp_path / "bad.yaml").write_text("n_stepz: 3\n")
     with pytest.raises(ConfigError, match="unknown PPO hyperparameter"):
@@ -173,7 +178,6 @@ def test_interrupt_saves_a_checkpoint_and_exits_130(tmp_path, monkeypatch, capsy
     monkeypatch.setattr(PPO, "learn", learn)
     assert main(["--resume", str(run), "--no-progress"]) == 0
     assert (run / "model.zip").exists()
-
 
 
 def test_train_through_the_command_line_records_its_command(tmp_path):

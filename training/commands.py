@@ -22,13 +22,19 @@ def _compare(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def add_subcommands(sub) -> None:
+    from .compare import EPILOG as COMPARE_EPILOG
     from .compare import add_compare_args
+    from .train import EPILOG as TRAIN_EPILOG
     from .train import add_train_args
 
-    p = sub.add_parser("train", help="train a shared UAV policy with SB3 (PPO or SAC)")
+    p = sub.add_parser("train", help="train a shared UAV policy with SB3 (PPO or SAC)",
+                       description="Train a policy shared by all UAVs with Stable-Baselines3 on the native "
+                                   "batched VecEnv, or --resume a run.", epilog=TRAIN_EPILOG)
     add_train_args(p)
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("compare", help="learned policies vs the scripted tracker on a seeded suite")
+    p = sub.add_parser("compare", help="learned policies vs the scripted tracker on a seeded suite",
+                       description="Learned policies against the scripted tracker on one fixed, seeded suite.",
+                       epilog=COMPARE_EPILOG)
     add_compare_args(p)
     p.set_defaults(func=_compare)

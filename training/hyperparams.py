@@ -1,7 +1,8 @@
 """Hyperparameter files in the rl-baselines3-zoo style, parsed safely.
 
 A file in ``training/configs/*.yaml`` is plain YAML data (``yaml.safe_load``; nothing is
-``eval``-ed). Recognised keys, all optional:
+``eval``-ed); ``--hyperparams ppo_2uav`` finds a bundled file by name (:func:`find_yaml`),
+any other value is a path. Recognised keys, all optional:
 
 * ``algo``: a name in :data:`training.algos.ALGOS` (``ppo`` or ``sac``);
 * ``n_envs``: copies of the scenario in the native VecEnv (sub-envs = ``n_envs * n_uavs``);
@@ -19,12 +20,16 @@ A file in ``training/configs/*.yaml`` is plain YAML data (``yaml.safe_load``; no
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 from uav_pursuit_env.errors import ConfigError, InputError
 
 from .algos import DEFAULT_ALGO, algo_class, check_algo
+
+#: The bundled hyperparameter files (``--hyperparams ppo_2uav`` finds ``ppo_2uav.yaml`` here).
+CONFIGS = Path(__file__).parent / "configs"
 
 #: Activation functions by name (YAML holds names, never code) -> their ``torch.nn`` class.
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU", "silu": "SiLU"}
@@ -78,6 +83,17 @@ def _number(value: Any, name: str) -> Any:
     return value
 
 
+def _int(value: Any, name: str) -> int:
+    """A whole number (``1e6`` and ``"1e6"`` too); :class:`ConfigError` naming ``name``."""
+    try:
+        val = _number(value, name)
+    except ConfigError:
+        val = None
+    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val != int(val):
+        raise ConfigError(f"hyperparameter {name!r} must be a whole number, got {value!r}")
+    return int(val)
+
+
 def _schedule(value: Any, name: str) -> Any:
     """A number, or ``lin_<number>``: a linear decay from it to zero over training."""
     if isinstance(value, str) and value.startswith("lin_"):
@@ -90,8 +106,10 @@ def read_mapping(path: Path) -> dict[str, Any]:
     """A YAML file holding a mapping, read with ``yaml.safe_load`` (an empty file: ``{}``)."""
     import yaml
 
+    from uav_pursuit_env.cli_args import read_text
+
     try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
+        data = yaml.safe_load(read_text(path, "YAML file")) or {}
     except yaml.YAMLError as exc:
         raise InputError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
@@ -99,16 +117,29 @@ def read_mapping(path: Path) -> dict[str, Any]:
     return data
 
 
+def bundled_names() -> list[str]:
+    """The names of the bundled hyperparameter files (``ppo_2uav``, ...)."""
+    return sorted(f.stem for f in CONFIGS.glob("*.yaml"))
+
+
+def find_yaml(name_or_path: str | Path) -> Path:
+    """A hyperparameter file: an existing path as given, else a bundled file by name
+    (``ppo_2uav`` or ``ppo_2uav.yaml``; a plain name only, looked up in :data:`CONFIGS`)."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.exists():
+        return path
+    if text and path.name == text and ".." not in text:
+        for cand in (CONFIGS / text, CONFIGS / f"{text}.yaml"):
+            if cand.is_file():
+                return cand
+    raise InputError(f"hyperparameter file not found: {text} (a YAML path or a bundled name: "
+                     f"{', '.join(bundled_names())})")
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a hyperparameter file; a bare name is also looked up in ``training/configs/``."""
-    path = Path(path)
-    if not path.exists():
-        bundled = Path(__file__).parent / "configs" / path.name
-        if path.parent == Path(".") and bundled.exists():
-            path = bundled
-        else:
-            raise InputError(f"hyperparameter file not found: {path}")
-    return read_mapping(path)
+    """Read a hyperparameter file, by path or bundled name (see :func:`find_yaml`)."""
+    return read_mapping(find_yaml(path))
 
 
 def resolve(algo: str | None, file_data: dict[str, Any] | None) -> dict[str, Any]:
@@ -117,7 +148,10 @@ def resolve(algo: str | None, file_data: dict[str, Any] | None) -> dict[str, Any
     algo = check_algo(algo or file_data.get("algo") or DEFAULT_ALGO)
     hp = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULTS[algo].items()}
     pk = dict(hp["policy_kwargs"])
-    pk.update(file_data.pop("policy_kwargs", None) or {})
+    extra = file_data.pop("policy_kwargs", None) or {}
+    if not isinstance(extra, dict):
+        raise ConfigError(f"hyperparameter 'policy_kwargs' must be a mapping, got {type(extra).__name__}")
+    pk.update(extra)
     hp.update(file_data)
     hp["policy_kwargs"] = pk
     hp["algo"] = algo
@@ -131,7 +165,7 @@ def resolve(algo: str | None, file_data: dict[str, Any] | None) -> dict[str, Any
         "batch_size",
     ):
         if key in hp:
-            hp[key] = int(_number(hp[key], key))
+            hp[key] = _int(hp[key], key)
     return hp
 
 

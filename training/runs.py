@@ -1,21 +1,49 @@
 """The layout of a run folder, read and written by ``train``, ``compare`` and ``export``::
 
+    RUN_DIR/train.lock                        while a train process owns the folder
     RUN_DIR/config.yaml                       resolved env config, hyperparameters, seed, command
-    RUN_DIR/checkpoints/ckpt_<steps>.zip      every checkpoint_freq agent-steps
+    RUN_DIR/checkpoints/ckpt_<steps>.zip      every checkpoint_freq agent-steps and at the end
     RUN_DIR/checkpoints/vecnormalize_<steps>.pkl
     RUN_DIR/model.zip, vecnormalize.pkl       the final model
-    RUN_DIR/train_info.json                   wall time and throughput per segment
+    RUN_DIR/train_info.json                   steps, wall time and throughput per segment
+
+One process owns a run folder at a time: :func:`run_lock` holds ``train.lock`` (the owner's
+pid, host, start time and command) with an exclusive ``flock`` for as long as it trains.
+The kernel drops the ``flock`` when the owner dies, however it dies (even SIGKILL), so a
+lock file left behind is recognised as stale and taken over with a note; a live owner's
+lock is a clear error for everyone else. Where ``fcntl`` is missing (Windows), the lock is
+an exclusively created file and a stale one is recognised by its pid being gone on this host.
+
+Every file is written to a temporary name and renamed (:func:`atomic_write`), so a kill
+never leaves a half-written file under its real name.
 """
 
 from __future__ import annotations
 
+import contextlib
+import datetime as _dt
+import json
+import os
 import re
+import socket
+import sys
+import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from uav_pursuit_env.errors import InputError
 
+try:  # POSIX
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
 CKPT_RE = re.compile(r"^ckpt_(\d+)\.zip$")
+LOCK_NAME = "train.lock"
+#: What a run folder holds (besides the lock); a new run refuses a folder with any of them
+#: unless ``--overwrite``, which removes exactly these.
+RUN_FILES = ("config.yaml", "config.json", "checkpoints", "model.zip", "vecnormalize.pkl", "train_info.json", "tb")
 
 
 def checkpoint_path(run_dir: Path, steps: int) -> Path:
@@ -30,11 +58,34 @@ def vecnormalize_path(model_path: Path) -> Path:
     return model_path.with_name(f"vecnormalize_{m.group(1)}.pkl" if m else "vecnormalize.pkl")
 
 
+def checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
+    """``(steps, path)`` of every checkpoint in ``run_dir/checkpoints``, newest first."""
+    ck = Path(run_dir) / "checkpoints"
+    if not ck.is_dir():
+        return []
+    found = [(int(m.group(1)), f) for f in ck.iterdir() if (m := CKPT_RE.match(f.name)) and f.is_file()]
+    return sorted(found, reverse=True)
+
+
 def latest_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
     """``(steps, path)`` of the newest checkpoint in ``run_dir``, or ``None``."""
-    ck = Path(run_dir) / "checkpoints"
-    found = [(int(m.group(1)), f) for f in ck.glob("ckpt_*.zip") if (m := CKPT_RE.match(f.name))]
-    return max(found) if found else None
+    found = checkpoints(run_dir)
+    return found[0] if found else None
+
+
+def saved_num_timesteps(model_zip: Path) -> int:
+    """The step count stored inside an SB3 model zip (its ``data`` entry), without
+    unpickling anything; :class:`InputError` if the zip is unreadable."""
+    try:
+        with zipfile.ZipFile(model_zip) as z:
+            return int(json.loads(z.read("data"))["num_timesteps"])
+    except (OSError, zipfile.BadZipFile, KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{model_zip} is not a readable SB3 model ({type(exc).__name__}: {exc})") from None
+
+
+def run_files(run_dir: Path) -> list[str]:
+    """The :data:`RUN_FILES` present in ``run_dir``."""
+    return [f for f in RUN_FILES if (Path(run_dir) / f).exists()]
 
 
 def read_run_config(path: Path, require: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -49,3 +100,176 @@ def read_run_config(path: Path, require: tuple[str, ...] = ()) -> dict[str, Any]
     if missing:
         raise InputError(f"{path} lacks the {'/'.join(missing)} section(s)")
     return data
+
+
+# ------------------------------------------------------------------------------ writing
+def atomic_write(path: Path, write: Callable[[Path], Any], suffix: str = "") -> None:
+    """``write(tmp)`` then rename ``tmp`` to ``path`` (``suffix`` is kept at the end of the
+    temporary name, for writers such as SB3's ``save`` that append ``.zip``)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_json(path: Path, data: Any) -> None:
+    atomic_write(path, lambda p: p.write_text(json.dumps(data, indent=2) + "\n"))
+
+
+# ------------------------------------------------------------------------------ the lock
+def _now() -> str:
+    return _dt.datetime.now().astimezone().isoformat(timespec="seconds")
+
+
+def _describe(holder: dict[str, Any] | None) -> str:
+    if not holder:
+        return "an unknown process"
+    return f"pid {holder.get('pid')} on {holder.get('host')}, since {holder.get('started')}"
+
+
+def _read_holder(text: str) -> dict[str, Any] | None:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _pid_alive(pid: Any) -> bool:
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OSError:  # pragma: no cover - e.g. Windows without that pid
+        return False
+    return True
+
+
+def lock_holder(run_dir: Path) -> dict[str, Any] | None:
+    """The live process owning ``run_dir`` (its lock record), or ``None`` (no lock, or a
+    stale one). Reads only; never takes the lock."""
+    lock = Path(run_dir) / LOCK_NAME
+    if not lock.is_file():
+        return None
+    try:
+        text = lock.read_text()
+    except OSError:
+        return None
+    holder = _read_holder(text)
+    if fcntl is None:  # pragma: no cover
+        alive = holder is None or holder.get("host") != socket.gethostname() or _pid_alive(holder.get("pid"))
+        return (holder or {}) if alive else None
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return holder or {}
+    finally:
+        os.close(fd)  # closing drops the probe's shared lock
+    return None
+
+
+def busy_error(run_dir: Path, holder: dict[str, Any] | None) -> InputError:
+    return InputError(
+        f"{run_dir} is in use by another train process ({_describe(holder)}); wait for it to finish or stop it "
+        f"(a lock left by a process that is gone is taken over automatically)"
+    )
+
+
+def _flock_exclusive(fd: int, tries: int = 5) -> bool:
+    """An exclusive ``flock`` on ``fd``, retried briefly (a :func:`lock_holder` probe holds
+    a shared lock for an instant)."""
+    import time
+
+    for i in range(tries):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if i + 1 < tries:
+                time.sleep(0.02)
+    return False
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path, command: str = "") -> Iterator[dict[str, Any] | None]:
+    """Own ``run_dir`` (created if missing) for the duration of the ``with`` block.
+
+    Yields the previous holder's record if a stale lock was taken over (else ``None``);
+    raises :class:`InputError` if a live process owns the folder."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = run_dir / LOCK_NAME
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "started": _now(), "command": command}
+    if fcntl is None:  # pragma: no cover
+        stale = _lock_by_file(run_dir, lock, me)
+        try:
+            yield stale
+        finally:
+            with contextlib.suppress(OSError):
+                lock.unlink()
+        return
+    for _ in range(20):
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        if not _flock_exclusive(fd):
+            holder = _read_holder(os.read(fd, 1 << 16).decode(errors="replace"))
+            os.close(fd)
+            raise busy_error(run_dir, holder)
+        try:  # the file may have been unlinked by its owner between our open and flock
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    else:  # pragma: no cover - 20 races in a row
+        raise busy_error(run_dir, None)
+    try:
+        previous = _read_holder(os.read(fd, 1 << 16).decode(errors="replace"))
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.ftruncate(fd, 0)
+        os.write(fd, (json.dumps(me) + "\n").encode())
+        os.fsync(fd)
+        if previous:
+            print(f"note: {run_dir}: taking over the stale lock of {_describe(previous)} (that process is gone)",
+                  file=sys.stderr)
+        yield previous
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()  # unlink while holding the flock, then release it
+        os.close(fd)
+
+
+def _lock_by_file(run_dir: Path, lock: Path, me: dict[str, Any]) -> dict[str, Any] | None:  # pragma: no cover
+    """The lock without ``fcntl``: an exclusively created file; a stale one (its pid gone
+    on this host) is removed once. Returns the stale holder's record, if any."""
+    previous = None
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            holder = lock_holder(run_dir)
+            if holder is not None:
+                raise busy_error(run_dir, holder) from None
+            with contextlib.suppress(OSError):
+                previous = _read_holder(lock.read_text())
+                lock.unlink()
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(me) + "\n")
+        if previous:
+            print(f"note: {run_dir}: taking over the stale lock of {_describe(previous)} (that process is gone)",
+                  file=sys.stderr)
+        return previous
+    raise busy_error(run_dir, None)

@@ -3,64 +3,148 @@
 Usage (also ``uav-pursuit train``)::
 
     python -m training.train --n-uavs 2 --total-timesteps 2e6 --seed 0 --out runs/ppo_2uav
-    python -m training.train --hyperparams training/configs/ppo_5uav.yaml --out runs/ppo_5uav
-    python -m training.train --resume runs/ppo_2uav          # continue a killed run
+    python -m training.train --hyperparams ppo_5uav --out runs/ppo_5uav   # a bundled file by name
+    python -m training.train --resume runs/ppo_2uav                       # continue a killed run
+    python -m training.train --resume runs/ppo_2uav --total-timesteps 4e6 # train a finished run further
 
 Order of precedence: algorithm defaults (:mod:`training.hyperparams`) < the
-``--hyperparams`` YAML < explicit command-line flags; for the env config: the YAML's
-``env:`` section < ``--config`` < ``--set`` < ``--n-uavs``/``--evader``.
+``--hyperparams`` file (a path, or a bundled name: ``ppo_2uav``, ``ppo_5uav``, ``sac_2uav``)
+< explicit command-line flags; for the env config: the file's ``env:`` section <
+``--config`` < ``--set`` < ``--n-uavs``/``--evader`` (a ``note:`` line says when a flag
+replaces a ``--set`` value).
 
-The run folder holds:
+The run folder (:mod:`training.runs`) holds:
 
 * ``config.yaml`` / ``config.json``: the resolved env config, hyperparameters, seed and
   the command line (``--resume`` reads ``config.yaml`` back);
 * ``tb/``: TensorBoard logs; besides SB3's own scalars, ``env/tracking_cost``,
   ``env/rms_distance``, ``env/min_separation_mean|worst`` and ``env/collisions`` (mean over
   the last 100 finished episodes), grouped in a custom-scalars layout;
-* ``checkpoints/ckpt_<steps>.zip`` every ``checkpoint_freq`` agent-steps, with
-  ``vecnormalize_<steps>.pkl`` beside each (written atomically: a killed run loses at most
-  one interval and never leaves a half-written checkpoint as the latest);
-* ``model.zip`` (+ ``vecnormalize.pkl``) and ``train_info.json`` (wall time, steps/s) at
-  the end.
+* ``checkpoints/ckpt_<steps>.zip`` with ``vecnormalize_<steps>.pkl`` beside it;
+* ``model.zip`` (+ ``vecnormalize.pkl``) at the end, and ``train_info.json``.
 
-SAC checkpoints hold the networks but not the replay buffer: a resumed SAC run refills it.
+**One process per run folder.** ``train`` holds the folder's ``train.lock`` while it runs;
+a second ``train`` (new or ``--resume``) on the same folder fails with a one-line error
+naming the owner (pid, host, start time). A lock left by a killed process is taken over
+with a note. A new run needs a new or empty folder: one that holds a run is an error unless
+``--overwrite`` (which removes that run's files, :data:`training.runs.RUN_FILES`, and
+nothing else) or ``--resume``.
 
-:func:`run` is four steps: :func:`plan_run` resolves and checks everything (a bad flag,
-file, hyperparameter or checkpoint fails here or in :func:`build_model`, with nothing
-written), then :func:`build_model`, :func:`learn` and :func:`record`. Ctrl-C during
-``learn`` saves a checkpoint, records the segment and raises :class:`TrainingInterrupted`
-(a ``KeyboardInterrupt``: the command exits 130).
+**Nothing is written before everything is checked**: the flags, the files, the
+hyperparameters and env config (by building the model), and for ``--resume`` the
+checkpoint and its VecNormalize stats (by loading them). Only then is the folder created.
+
+**Steps.** ``--total-timesteps`` counts agent-steps (steps of the ``num_envs * n_uavs``
+sub-envs). SB3 trains in whole rollouts, PPO ``n_steps`` x sub-envs and SAC ``train_freq``
+x sub-envs agent-steps, so a run ends at the first whole rollout at or above the target: a
+``note:`` line says so when the target is not a multiple, and ``train_info.json`` records
+both (``asked_steps``, ``end_steps``).
+
+**Checkpoints** are taken between rollouts, after the update, once ``--checkpoint-freq``
+agent-steps have passed since the last (``0``: no periodic checkpoints), and always at the
+end of a segment and on Ctrl-C, so ``--resume`` works. A checkpoint's name is the step
+count stored in it. Every file is written to a temporary name and renamed, so a kill never
+leaves a half-written file as the latest.
+
+**Resume** loads the newest intact checkpoint: one that cannot be loaded (a corrupt zip, a
+missing or corrupt VecNormalize file, a step count that differs from its name) is skipped
+for the next older one, and a ``note:`` says which one was used and which were skipped
+(those are renamed ``*.corrupt`` once the run continues). A finished run (``model.zip``
+written, the checkpoint at or above the target) is reported as finished and left as it
+is (exit status 0); a larger ``--total-timesteps`` trains the extra steps. Only
+``--total-timesteps``, ``--checkpoint-freq``, ``--threads`` and ``--no-progress`` apply
+to a resume; the run's other settings are fixed and giving them is an error. SAC
+checkpoints hold the networks but not the replay buffer: a resumed SAC run refills it.
+
+**Ctrl-C** stops training, saves a checkpoint (the steps of the unfinished PPO rollout
+are dropped: the checkpoint holds the steps the model was trained on), records the segment
+and exits with status 130. While a file is being saved Ctrl-C is deferred, and presses
+after the first only print a note, so a double Ctrl-C neither corrupts a checkpoint nor
+prints a traceback.
+
+**train_info.json** records each segment (steps, wall time, throughput, command, status)
+when it starts, at every checkpoint and when it ends; after a SIGKILL it keeps the killed
+segment up to its last checkpoint, and the next ``--resume`` marks it ``killed``.
+
+:func:`run` is :func:`plan_run` (resolve and check, nothing written), :func:`build_model`
+(build or load the model, nothing written), then, under the folder's lock,
+:func:`write_config`, :func:`learn` and :func:`record`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
+import math
 import os
+import shutil
+import signal
+import socket
 import sys
+import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from uav_pursuit_env.cli_args import (
+    MAX_SEED,
+    HelpFormatter,
     add_env_args,
+    check_out_dir,
     command_line,
     env_config_from_args,
+    env_config_from_mapping,
+    exit_status,
+    out_dir,
     positive_int,
-    prepare_out,
     report_errors,
+    seed_int,
+    step_count,
 )
 from uav_pursuit_env.errors import ConfigError, InputError
 
 from . import hyperparams as H
 from .algos import ALGOS, algo_class
-from .runs import checkpoint_path, latest_checkpoint, read_run_config, vecnormalize_path
+from .runs import (
+    LOCK_NAME,
+    RUN_FILES,
+    atomic_write,
+    busy_error,
+    checkpoint_path,
+    checkpoints,
+    latest_checkpoint,
+    lock_holder,
+    read_run_config,
+    run_files,
+    run_lock,
+    saved_num_timesteps,
+    vecnormalize_path,
+    write_json,
+)
 
 PROG = "python -m training.train"
 
-__all__ = ["RunPlan", "TrainingInterrupted", "build_model", "latest_checkpoint", "learn", "plan_run", "record", "run"]
+__all__ = [
+    "RunPlan",
+    "TrainingInterrupted",
+    "build_model",
+    "latest_checkpoint",
+    "learn",
+    "plan_run",
+    "record",
+    "run",
+    "write_config",
+]
+
+EPILOG = (
+    "One train process owns a run folder (train.lock); a folder holding a run needs --resume or "
+    "--overwrite. --resume loads the newest intact checkpoint (corrupt ones are skipped, with a note) "
+    "and says so when the run is already finished. SB3 trains whole rollouts, so the steps trained can "
+    "exceed --total-timesteps (a note says by how much). Ctrl-C saves a checkpoint and exits 130. "
+    "Security: checkpoints and vecnormalize files are pickles; resume only runs you trust."
+)
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -69,56 +153,106 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 # ---------------------------------------------------------------------------------- parser
 def add_train_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", choices=list(ALGOS), default=None, help="default: ppo (or the YAML's)")
+    p.add_argument("--algo", choices=list(ALGOS), default=None, help="algorithm (default: the file's, else ppo)")
     p.add_argument(
         "--hyperparams",
-        type=Path,
         default=None,
-        metavar="YAML",
-        help="rl-baselines3-zoo style file, e.g. training/configs/ppo_2uav.yaml",
+        metavar="NAME|YAML",
+        help=f"rl-baselines3-zoo style file: a bundled name ({', '.join(H.bundled_names())}) or a path",
     )
-    p.add_argument("--n-uavs", type=positive_int, default=None)
-    p.add_argument("--evader", default=None, help="evader mode (default: the config's, worst_case)")
-    p.add_argument("--num-envs", type=positive_int, default=None, help="scenario copies (sub-envs = num_envs * n_uavs)")
-    p.add_argument("--total-timesteps", type=float, default=None, help="agent-steps, e.g. 2e6")
-    p.add_argument("--checkpoint-freq", type=float, default=None, help="agent-steps between checkpoints")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="run folder (default runs/<algo>_<N>uav_<evader>_s<seed>)",
-    )
-    p.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="RUN_DIR",
-        help="continue RUN_DIR from its last checkpoint with its saved config",
-    )
+    p.add_argument("--n-uavs", type=positive_int, default=None, help="team size (default: the env config's)")
+    p.add_argument("--evader", default=None, help="evader mode (default: the env config's, worst_case)")
+    p.add_argument("--num-envs", type=positive_int, default=None,
+                   help="scenario copies; sub-envs = num_envs * n_uavs (default: the file's, else 16)")
+    p.add_argument("--total-timesteps", type=step_count(1), default=None, metavar="STEPS",
+                   help="agent-steps to train, e.g. 2e6 (default: the file's); SB3 rounds up to whole rollouts")
+    p.add_argument("--checkpoint-freq", type=step_count(0), default=None, metavar="STEPS",
+                   help="agent-steps between checkpoints; 0: only at the end and on Ctrl-C (default: the file's)")
+    p.add_argument("--seed", type=seed_int, default=None, help="seed of the run (default: 0)")
+    p.add_argument("--out", type=out_dir, default=None,
+                   help="run folder, new or empty (default: runs/<algo>_<N>uav_<evader>_s<seed>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (its config, checkpoints, model and logs)")
+    p.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
+                   help="continue RUN_DIR from its newest intact checkpoint, with its saved settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     add_env_args(p)
 
 
-# ---------------------------------------------------------------------------------- helpers
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
+# ---------------------------------------------------------------------------------- Ctrl-C
+class _Interrupts:
+    """SIGINT during a training segment (main thread only; elsewhere Python's default).
+
+    While :meth:`arm`-ed and outside :meth:`saving`, the first Ctrl-C raises
+    ``KeyboardInterrupt`` (training stops at once). Any other press (during a save, or after
+    the first) is counted and noted on stderr, never raised, so a second Ctrl-C cannot
+    interrupt the checkpoint being written. A press during a periodic save stops training
+    right after it (see :meth:`raise_if_pressed`)."""
+
+    def __init__(self) -> None:
+        self.pressed = 0
+        self.armed = False
+        self._saving = 0
+        self._old: Any = None
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+
+    def _handle(self, signum, frame) -> None:
+        self.pressed += 1
+        if self.armed and not self._saving:
+            self.armed = False
+            raise KeyboardInterrupt
+        with contextlib.suppress(OSError):  # os.write: safe inside a signal handler
+            os.write(2, b"note: Ctrl-C: finishing the save in progress, then stopping; please wait\n")
+
+    def arm(self) -> None:
+        self.armed = not self.pressed
+
+    def disarm(self) -> None:
+        self.armed = False
+
+    @contextlib.contextmanager
+    def saving(self):
+        self._saving += 1
+        try:
+            yield
+        finally:
+            self._saving -= 1
+
+    def raise_if_pressed(self) -> None:
+        if self.pressed and self.armed:
+            self.armed = False
+            raise KeyboardInterrupt
 
 
-def _save_model(model, path: Path) -> None:
-    # SB3 appends ".zip" to a path without it; give the tmp file a .zip suffix explicitly
-    tmp = path.with_name(path.stem + ".tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
+# ---------------------------------------------------------------------------------- saving
+def save_checkpoint(model, run_dir: Path) -> Path:
+    """``checkpoints/ckpt_<model.num_timesteps>.zip`` and its VecNormalize stats, atomically
+    (stats first, so a checkpoint never lacks them)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    steps = int(model.num_timesteps)
+    ck = checkpoint_path(run_dir, steps)
+    ck.parent.mkdir(parents=True, exist_ok=True)
+    env = model.get_env()
+    if isinstance(env, VecNormalize):
+        atomic_write(vecnormalize_path(ck), lambda p: env.save(str(p)))
+    atomic_write(ck, lambda p: model.save(p), suffix=".zip")
+    return ck
 
 
-def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int):
+def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int, guard: _Interrupts, on_checkpoint):
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import TensorBoardOutputFormat
-    from stable_baselines3.common.vec_env import VecNormalize
 
     class EnvMetricsCallback(BaseCallback):
         """Logs the env's episode metrics (from ``infos[i]["episode_metrics"]``)."""
@@ -157,46 +291,44 @@ def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int):
                 import numpy as np
 
                 b = self.buf
-                self.logger.record(
-                    "env/tracking_cost", float(np.mean([m["tracking_cost"] for m in b]))
-                )
-                self.logger.record(
-                    "env/rms_distance", float(np.mean([m["rms_distance"] for m in b]))
-                )
+                self.logger.record("env/tracking_cost", float(np.mean([m["tracking_cost"] for m in b])))
+                self.logger.record("env/rms_distance", float(np.mean([m["rms_distance"] for m in b])))
                 ms = [m["min_separation"] for m in b]
                 self.logger.record("env/min_separation_mean", float(np.mean(ms)))
                 self.logger.record("env/min_separation_worst", float(np.min(ms)))
                 self.logger.record("env/collisions", float(np.mean([m["collisions"] for m in b])))
             return True
 
-    class AtomicCheckpoint(BaseCallback):
-        """Model (+ VecNormalize stats) every ``freq`` agent-steps, written atomically."""
+    class Checkpointer(BaseCallback):
+        """A checkpoint between rollouts (after the update) every ``freq`` agent-steps
+        (``0``: none); remembers the steps the model has been trained on."""
 
         def __init__(self, freq: int):
             super().__init__()
-            self.freq = max(1, int(freq))
+            self.freq = int(freq)
             self.last = 0
-            self.dir = run_dir / "checkpoints"
+            self.trained_steps = 0
 
         def _on_training_start(self) -> None:
-            self.dir.mkdir(parents=True, exist_ok=True)
-            self.last = self.num_timesteps
+            self.last = self.trained_steps = int(self.model.num_timesteps)
 
-        def save_now(self) -> None:
-            steps = self.num_timesteps
-            env = self.model.get_env()
-            ckpt = checkpoint_path(run_dir, steps)
-            if isinstance(env, VecNormalize):  # stats first, so a model never lacks them
-                _atomic(vecnormalize_path(ckpt), lambda p: env.save(str(p)))
-            _save_model(self.model, ckpt)
-            self.last = steps
+        def _on_rollout_start(self) -> None:
+            self.trained_steps = steps = int(self.model.num_timesteps)
+            if self.freq > 0 and steps - self.last >= self.freq:
+                with guard.saving():
+                    save_checkpoint(self.model, run_dir)
+                    self.last = steps
+                    on_checkpoint(steps)
+                guard.raise_if_pressed()
 
         def _on_step(self) -> bool:
-            if self.num_timesteps - self.last >= self.freq:
-                self.save_now()
             return True
 
-    return EnvMetricsCallback(), AtomicCheckpoint(checkpoint_freq)
+        def _on_training_end(self) -> None:
+            guard.disarm()  # from here on a Ctrl-C is deferred: the final save follows
+            self.trained_steps = int(self.model.num_timesteps)
+
+    return EnvMetricsCallback(), Checkpointer(checkpoint_freq)
 
 
 def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
@@ -211,8 +343,38 @@ def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
         if isinstance(normalize, dict):
             kw.update(normalize)
         kw.setdefault("gamma", gamma)  # reward scaling uses the algorithm's discount
-        venv = VecNormalize(venv, **kw)
+        try:
+            venv = VecNormalize(venv, **kw)
+        except TypeError as exc:
+            raise ConfigError(f"invalid normalize settings {normalize!r}: {exc}") from None
     return venv
+
+
+def rollout_unit(model) -> tuple[int, str] | None:
+    """The agent-steps SB3 adds per iteration of ``learn`` and how they arise, or ``None``
+    if unknown (episode-based ``train_freq``)."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+    from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+
+    n = int(model.n_envs)
+    if isinstance(model, OnPolicyAlgorithm):
+        return int(model.n_steps) * n, f"n_steps {model.n_steps} x {n} sub-envs"
+    if isinstance(model, OffPolicyAlgorithm):
+        tf = model.train_freq
+        if getattr(tf, "unit", None) == TrainFrequencyUnit.STEP:
+            return int(tf.frequency) * n, f"train_freq {tf.frequency} x {n} sub-envs"
+    return None
+
+
+def expected_end(start: int, target: int, unit: int | None) -> int | None:
+    """Where ``learn`` from ``start`` towards ``target`` stops: the first whole rollout at
+    or above the target."""
+    if target <= start:
+        return start
+    if not unit:
+        return None
+    return start + math.ceil((target - start) / unit) * unit
 
 
 # ---------------------------------------------------------------------------------- steps
@@ -226,11 +388,15 @@ class RunPlan:
     seed: int
     resolved: dict[str, Any]  # what config.yaml / config.json hold
     command: str  # the command line of this segment
-    checkpoint: tuple[int, Path] | None = None  # (steps, path) to resume from; None: a new run
+    resume: bool = False
+    candidates: tuple[tuple[int, Path], ...] = ()  # resume: the checkpoints, newest first
+    checkpoint: tuple[int, Path] | None = None  # resume: the one loaded (set by build_model)
+    skipped: tuple[tuple[Path, str], ...] = ()  # resume: newer checkpoints that failed to load, and why
+    overwrite: bool = False
 
     @property
     def resumed(self) -> bool:
-        return self.checkpoint is not None
+        return self.resume
 
 
 @dataclass(frozen=True)
@@ -241,11 +407,39 @@ class Segment:
     end_steps: int
     wall_time_s: float
     interrupted: bool
+    log: Any = field(default=None, compare=False, repr=False)  # its SegmentLog
 
 
 def plan_run(args: argparse.Namespace, command: str) -> RunPlan:
     """Resolve the run from the parsed flags (a new run, or ``--resume``) and check it."""
     return _plan_resume(args, command) if args.resume is not None else _plan_new(args, command)
+
+
+def _check_counts(hp: dict[str, Any]) -> None:
+    for key, low in (("n_envs", 1), ("n_timesteps", 1), ("checkpoint_freq", 0)):
+        val = H._int(hp[key], key)
+        if val < low:
+            raise ConfigError(f"{key} must be >= {low}, got {hp[key]}")
+        hp[key] = val
+
+
+def _check_new_folder(run_dir: Path, overwrite: bool, probe_lock: bool = True) -> None:
+    """A new run's folder: absent or empty, or holding a run and ``overwrite``."""
+    check_out_dir(run_dir, "run folder")
+    if probe_lock and (holder := lock_holder(run_dir)) is not None:
+        raise busy_error(run_dir, holder)
+    if not run_dir.is_dir():
+        return
+    present = run_files(run_dir)
+    others = sorted(f.name for f in run_dir.iterdir() if f.name not in RUN_FILES and f.name != LOCK_NAME)
+    if present and not overwrite:
+        raise InputError(
+            f"{run_dir} already holds a run ({', '.join(present)}); use --resume {run_dir} to continue it, "
+            "--overwrite to replace it, or another --out"
+        )
+    if others and not present:
+        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+        raise InputError(f"{run_dir} is not empty and holds no run ({shown}); give a new or empty --out")
 
 
 def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
@@ -258,15 +452,17 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
         if val is not None:
             hp[key] = int(val)
     _check_counts(hp)
+    env_defaults = hp.pop("env", None) or {}
+    if not isinstance(env_defaults, dict):
+        raise ConfigError(f"the hyperparameter file's env section must be a mapping, got {type(env_defaults).__name__}")
     forced = {k: v for k, v in (("n_uavs", args.n_uavs), ("evader", args.evader)) if v is not None}
-    env_cfg = env_config_from_args(args, defaults=hp.pop("env", None), forced=forced)
+    env_cfg = env_config_from_args(args, defaults=env_defaults, forced=forced, forced_by="--n-uavs/--evader")
     if env_cfg.agent_target:
         raise ConfigError("evader='agent' needs a target policy; use training.adversarial")
     H.algo_kwargs(hp)  # unknown or malformed hyperparameters fail now, not after writing
-    seed = int(args.seed)
+    seed = 0 if args.seed is None else int(args.seed)
     run_dir = Path(args.out or Path("runs") / f"{hp['algo']}_{env_cfg.n_uavs}uav_{env_cfg.evader}_s{seed}")
-    if latest_checkpoint(run_dir) is not None or (run_dir / "model.zip").exists():
-        raise InputError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+    _check_new_folder(run_dir, overwrite=args.overwrite)
     resolved = {
         "env": env_cfg.to_dict(),
         "hyperparams": hp,
@@ -274,145 +470,287 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
         "command": command,
         "versions": _versions(),
     }
-    return RunPlan(run_dir, env_cfg, hp, seed, resolved, command)
+    return RunPlan(run_dir, env_cfg, hp, seed, resolved, command, overwrite=bool(args.overwrite))
+
+
+#: Flags that only a new run takes (``--resume`` keeps the run's own settings).
+_NEW_RUN_FLAGS = (
+    ("--algo", "algo"), ("--hyperparams", "hyperparams"), ("--n-uavs", "n_uavs"), ("--evader", "evader"),
+    ("--num-envs", "num_envs"), ("--seed", "seed"), ("--config", "config"), ("--set", "overrides"),
+    ("--out", "out"), ("--overwrite", "overwrite"),
+)
+
+
+def _given(value: Any) -> bool:
+    return value is not None and value is not False and value != []
 
 
 def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
-    from uav_pursuit_env import UAVPursuitConfig
-
     run_dir = Path(args.resume)
+    given = [flag for flag, dest in _NEW_RUN_FLAGS if _given(getattr(args, dest, None))]
+    if given:
+        raise InputError(
+            f"--resume continues {run_dir} with its saved settings; {', '.join(given)} cannot change them "
+            "(only --total-timesteps, --checkpoint-freq, --threads and --no-progress apply)"
+        )
     if not run_dir.is_dir():
         raise InputError(f"cannot resume: run folder {run_dir} does not exist")
+    if (holder := lock_holder(run_dir)) is not None:
+        raise busy_error(run_dir, holder)
+    cfg_path = run_dir / "config.yaml"
     try:
-        resolved = read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed"))
+        resolved = read_run_config(cfg_path, require=("env", "hyperparams", "seed"))
     except InputError as exc:
         raise InputError(f"cannot resume: {exc}") from None
-    hp = dict(resolved["hyperparams"])
-    if args.total_timesteps is not None:  # allowed: extend a finished run
-        hp["n_timesteps"] = int(args.total_timesteps)
-    _check_counts(hp)
+    saved = resolved["hyperparams"]
     try:
-        env_cfg = UAVPursuitConfig.from_dict(resolved["env"])
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"cannot resume: the env config in {run_dir / 'config.yaml'} is invalid: {exc}") from exc
-    ck = latest_checkpoint(run_dir)
-    if ck is None:
+        if not isinstance(saved, dict):
+            raise ConfigError(f"the hyperparams section must be a mapping, got {type(saved).__name__}")
+        hp = H.resolve(saved.get("algo"), {k: v for k, v in saved.items() if k != "env"})
+        if args.total_timesteps is not None:  # allowed: extend a finished run
+            hp["n_timesteps"] = int(args.total_timesteps)
+        if args.checkpoint_freq is not None:
+            hp["checkpoint_freq"] = int(args.checkpoint_freq)
+        _check_counts(hp)
+        H.algo_kwargs(hp)
+        env_cfg = env_config_from_mapping(resolved["env"], "env section")
+        seed = resolved["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+            raise ConfigError(f"seed must be an integer in [0, {MAX_SEED}], got {seed!r}")
+    except ConfigError as exc:
+        raise ConfigError(f"cannot resume: {cfg_path}: {exc}") from None
+    _read_info(run_dir)  # a corrupt train_info.json fails now, not after training
+    cands = tuple(checkpoints(run_dir))
+    if not cands:
         raise InputError(f"cannot resume: no checkpoint in {run_dir / 'checkpoints'}")
-    vn = vecnormalize_path(ck[1])
-    if hp.get("normalize") and not vn.exists():
-        raise InputError(f"cannot resume: {vn} (VecNormalize stats of {ck[1].name}) is missing")
     resolved = {**resolved, "hyperparams": hp}
-    return RunPlan(run_dir, env_cfg, hp, int(resolved["seed"]), resolved, command, ck)
+    return RunPlan(run_dir, env_cfg, hp, int(seed), resolved, command, resume=True, candidates=cands)
 
 
-def _check_counts(hp: dict[str, Any]) -> None:
-    for key in ("n_envs", "n_timesteps", "checkpoint_freq"):
-        if int(hp[key]) < 1:
-            raise ConfigError(f"{key} must be >= 1, got {hp[key]}")
+def _load_checkpoint(cls, steps: int, path: Path, venv, normalize: bool):
+    """The model of checkpoint ``path`` on ``venv`` (the raw VecEnv), with its VecNormalize
+    stats if ``normalize``; :class:`InputError` saying why it cannot be used."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    inside = saved_num_timesteps(path)
+    if inside != steps:
+        raise InputError(f"it holds {inside} steps, not {steps}")
+    env = venv
+    if normalize:
+        vn = vecnormalize_path(path)
+        if not vn.is_file():
+            raise InputError(f"its VecNormalize stats {vn.name} are missing")
+        try:
+            env = VecNormalize.load(str(vn), venv)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure means corrupt
+            raise InputError(f"its VecNormalize stats {vn.name} are corrupt ({type(exc).__name__})") from None
+    try:
+        return cls.load(str(path), env=env, device="cpu")
+    except Exception as exc:  # noqa: BLE001 - zip/pickle/torch errors all mean corrupt
+        raise InputError(f"it is corrupt or unreadable ({type(exc).__name__}: {str(exc)[:160]})") from None
 
 
 def build_model(plan: RunPlan):
-    """The SB3 model on a fresh VecEnv: new, or loaded from the plan's checkpoint."""
+    """``(model, plan)``: a new SB3 model on a fresh VecEnv, or for a resume the newest
+    intact checkpoint's (``plan.checkpoint`` and ``plan.skipped`` say which). Writes nothing."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     hp = plan.hyperparams
     cls = algo_class(hp["algo"])
     venv = make_env(plan.env, hp["n_envs"], plan.seed, hp.get("normalize"), float(hp.get("gamma", 0.99)))
     tb = str(plan.run_dir / "tb")
-    if plan.checkpoint is None:
+    if not plan.resume:
         kw = H.algo_kwargs(hp)
         policy = hp.get("policy", "MlpPolicy")
-        return cls(policy, venv, seed=plan.seed, device="cpu", verbose=0, tensorboard_log=tb, **kw)
-    _, path = plan.checkpoint
-    if hp.get("normalize"):
-        vn = vecnormalize_path(path)
         try:
-            venv = VecNormalize.load(str(vn), venv.venv)
-        except Exception as exc:  # noqa: BLE001 - any unpickling failure means corrupt
-            raise InputError(f"cannot resume: {vn} is corrupt ({type(exc).__name__}: {exc})") from None
-    try:
-        model = cls.load(str(path), env=venv, device="cpu")
-    except Exception as exc:  # noqa: BLE001 - zip/pickle/torch errors all mean corrupt
-        raise InputError(
-            f"cannot resume: checkpoint {path} is corrupt or unreadable ({type(exc).__name__}: {exc})"
-        ) from None
-    model.set_random_seed(plan.seed + model.num_timesteps)
-    if model.tensorboard_log is None:
-        model.tensorboard_log = tb
-    return model
+            model = cls(policy, venv, seed=plan.seed, device="cpu", verbose=0, tensorboard_log=tb, **kw)
+        except (ValueError, TypeError, AssertionError, KeyError) as exc:
+            raise ConfigError(f"invalid {hp['algo'].upper()} hyperparameters: {exc}") from None
+        return model, plan
+    raw = venv.venv if isinstance(venv, VecNormalize) else venv
+    skipped: list[tuple[Path, str]] = []
+    for steps, path in plan.candidates:
+        try:
+            model = _load_checkpoint(cls, steps, path, raw, bool(hp.get("normalize")))
+        except InputError as exc:
+            skipped.append((path, str(exc)))
+            continue
+        model.set_random_seed((plan.seed + model.num_timesteps) % (MAX_SEED + 1))
+        model.tensorboard_log = tb  # the saved path may be another folder's (a copied run)
+        return model, replace(plan, checkpoint=(steps, path), skipped=tuple(skipped))
+    why = "; ".join(f"{p.name}: {w}" for p, w in skipped)
+    raise InputError(f"cannot resume: no intact checkpoint in {plan.run_dir / 'checkpoints'} ({why})")
 
 
 def write_config(plan: RunPlan) -> None:
-    """``config.json`` and ``config.yaml`` (which ``--resume`` reads back)."""
+    """``config.json`` and ``config.yaml`` (which ``--resume`` reads back), atomically."""
     import yaml
 
-    prepare_out(plan.run_dir, **plan.resolved)
-    (plan.run_dir / "config.yaml").write_text(yaml.safe_dump(plan.resolved, sort_keys=False))
+    plan.run_dir.mkdir(parents=True, exist_ok=True)
+    blob = {k: (v.to_dict() if hasattr(v, "to_dict") else v) for k, v in plan.resolved.items()}
+    write_json(plan.run_dir / "config.json", blob)
+    atomic_write(plan.run_dir / "config.yaml", lambda p: p.write_text(yaml.safe_dump(plan.resolved, sort_keys=False)))
 
 
-def learn(model, plan: RunPlan, progress: bool = True) -> Segment:
-    """Train up to the plan's ``n_timesteps``, checkpointing; Ctrl-C stops after a checkpoint."""
-    hp = plan.hyperparams
-    metrics_cb, ckpt_cb = _make_callbacks(plan.run_dir, int(hp["checkpoint_freq"]), plan.env.n_uavs)
-    remaining = int(hp["n_timesteps"]) - model.num_timesteps
-    if plan.resumed:
-        print(
-            f"resuming {plan.run_dir} from {plan.checkpoint[1].name} at {model.num_timesteps} steps; "
-            f"{max(0, remaining)} to go"
+def _read_info(run_dir: Path) -> dict[str, Any]:
+    import json
+
+    path = Path(run_dir) / "train_info.json"
+    if not path.exists():
+        return {"segments": []}
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot resume: {path} is unreadable ({type(exc).__name__}); move it away") from None
+    if not isinstance(info, dict) or not isinstance(info.get("segments", []), list):
+        raise InputError(f"cannot resume: {path} does not hold a segments list; move it away")
+    info.setdefault("segments", [])
+    return info
+
+
+class SegmentLog:
+    """This segment's record in ``train_info.json``: written when it starts (status
+    ``running``), at every checkpoint and at the end (``finished`` or ``interrupted``).
+    Earlier segments still ``running`` belonged to a killed process: they become ``killed``."""
+
+    def __init__(self, plan: RunPlan, start_steps: int, asked_steps: int, expected_steps: int | None):
+        from .runs import _now
+
+        self.path = plan.run_dir / "train_info.json"
+        self.t0 = time.perf_counter()
+        self.info = _read_info(plan.run_dir)
+        for s in self.info["segments"]:
+            if isinstance(s, dict) and s.get("status") == "running":
+                s["status"] = "killed"
+        self.rec = {
+            "start_steps": int(start_steps),
+            "end_steps": int(start_steps),
+            "asked_steps": int(asked_steps),
+            "expected_steps": expected_steps,
+            "wall_time_s": 0.0,
+            "agent_steps_per_s": 0.0,
+            "resumed": plan.resume,
+            "command": plan.command,
+            "status": "running",
+            "interrupted": False,
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": _now(),
+        }
+        self.info["segments"].append(self.rec)
+        self.update(start_steps)
+
+    @property
+    def wall_time_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def update(self, steps: int, status: str | None = None) -> None:
+        import torch
+
+        wall = self.wall_time_s
+        self.rec.update(
+            end_steps=int(steps),
+            wall_time_s=round(wall, 2),
+            agent_steps_per_s=round((steps - self.rec["start_steps"]) / max(wall, 1e-9), 1),
         )
-    t0 = time.perf_counter()
-    start_steps = model.num_timesteps
-    interrupted = False
-    if remaining > 0:
+        if status is not None:
+            self.rec["status"] = status
+            self.rec["interrupted"] = status == "interrupted"
+        segs = [s for s in self.info["segments"] if isinstance(s, dict)]
+        self.info["total_steps"] = int(steps)
+        self.info["wall_time_s"] = round(sum(float(s.get("wall_time_s", 0.0)) for s in segs), 2)
+        self.info["torch_threads"] = torch.get_num_threads()
+        write_json(self.path, self.info)
+
+
+def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None = None,
+          log: SegmentLog | None = None) -> Segment:
+    """Train up to the plan's ``n_timesteps``, checkpointing; Ctrl-C stops after a checkpoint."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    guard = guard or _Interrupts()
+    hp = plan.hyperparams
+    start, target = int(model.num_timesteps), int(hp["n_timesteps"])
+    unit = rollout_unit(model)
+    expected = expected_end(start, target, unit[0] if unit else None)
+    if expected is not None and expected != max(start, target):
+        print(f"note: {hp['algo'].upper()} trains in whole rollouts of {unit[0]} agent-steps ({unit[1]}): "
+              f"--total-timesteps {target} trains to {expected}", file=sys.stderr)
+    with guard.saving():
+        log = log or SegmentLog(plan, start, target, expected)
+    metrics_cb, ckpt_cb = _make_callbacks(plan.run_dir, int(hp["checkpoint_freq"]), plan.env.n_uavs, guard,
+                                          on_checkpoint=log.update)
+    ckpt_cb.trained_steps = start
+    print(f"training {plan.run_dir}: {start} -> {expected if expected is not None else target} agent-steps", flush=True)
+    interrupted = bool(guard.pressed)
+    if target > start and not interrupted:
+        guard.arm()
         try:
             model.learn(
-                total_timesteps=remaining,
+                total_timesteps=target - start,
                 callback=[metrics_cb, ckpt_cb],
                 progress_bar=progress,
-                reset_num_timesteps=not plan.resumed,
+                reset_num_timesteps=not plan.resume,
                 tb_log_name=hp["algo"],
             )
         except KeyboardInterrupt:
             interrupted = True
-            print("interrupted: saving a checkpoint", file=sys.stderr)
-    wall = time.perf_counter() - t0
-    if ckpt_cb.model is not None and ckpt_cb.last != model.num_timesteps:
-        ckpt_cb.save_now()
-    return Segment(int(start_steps), int(model.num_timesteps), wall, interrupted)
+        finally:
+            guard.disarm()
+    interrupted = interrupted or bool(guard.pressed)
+    with guard.saving():
+        if interrupted:
+            print("interrupted: saving a checkpoint (further Ctrl-C is ignored until it is written)",
+                  file=sys.stderr, flush=True)
+            if isinstance(model, OnPolicyAlgorithm):  # drop the unfinished rollout's steps
+                model.num_timesteps = max(start, min(int(model.num_timesteps), int(ckpt_cb.trained_steps)))
+        last = latest_checkpoint(plan.run_dir)
+        if last is None or last[0] != int(model.num_timesteps):
+            save_checkpoint(model, plan.run_dir)
+        log.update(int(model.num_timesteps))
+    return Segment(start, int(model.num_timesteps), log.wall_time_s, interrupted, log)
 
 
-def record(model, plan: RunPlan, seg: Segment) -> None:
-    """The final model (unless interrupted) and the segment in ``train_info.json``."""
-    import torch
+def record(model, plan: RunPlan, seg: Segment, log: SegmentLog | None = None) -> None:
+    """The final model (unless interrupted) and the segment's status in ``train_info.json``."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     run_dir = plan.run_dir
     if not seg.interrupted:
-        _save_model(model, run_dir / "model.zip")
+        atomic_write(run_dir / "model.zip", lambda p: model.save(p), suffix=".zip")
         venv = model.get_env()
         if isinstance(venv, VecNormalize):
-            _atomic(run_dir / "vecnormalize.pkl", lambda p: venv.save(str(p)))
-    info_path = run_dir / "train_info.json"
-    info = json.loads(info_path.read_text()) if info_path.exists() else {"segments": []}
-    info["segments"].append(
-        {
-            "start_steps": seg.start_steps,
-            "end_steps": seg.end_steps,
-            "wall_time_s": round(seg.wall_time_s, 2),
-            "agent_steps_per_s": round((seg.end_steps - seg.start_steps) / max(seg.wall_time_s, 1e-9), 1),
-            "resumed": plan.resumed,
-            "command": plan.command,
-            "interrupted": seg.interrupted,
-        }
-    )
-    info["total_steps"] = seg.end_steps
-    info["wall_time_s"] = round(sum(s["wall_time_s"] for s in info["segments"]), 2)
-    info["torch_threads"] = torch.get_num_threads()
-    info_path.write_text(json.dumps(info, indent=2) + "\n")
+            atomic_write(run_dir / "vecnormalize.pkl", lambda p: venv.save(str(p)))
+    log = log or seg.log
+    if log is None:  # a Segment from elsewhere: append it now
+        log = SegmentLog(plan, seg.start_steps, int(plan.hyperparams["n_timesteps"]), None)
+    log.update(seg.end_steps, status="interrupted" if seg.interrupted else "finished")
     print(
         f"{'stopped' if seg.interrupted else 'done'}: {seg.end_steps} agent-steps, "
         f"{seg.wall_time_s:.1f} s this segment; run folder {run_dir}"
     )
+
+
+def _remove_run(run_dir: Path) -> None:
+    """``--overwrite``: remove the previous run's files (:data:`RUN_FILES`) and nothing else."""
+    removed = []
+    for name in RUN_FILES:
+        p = run_dir / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+        else:
+            continue
+        removed.append(name)
+    if removed:
+        print(f"note: --overwrite: removed the previous run's {', '.join(removed)} from {run_dir}", file=sys.stderr)
+
+
+def _finished(model, plan: RunPlan) -> bool:
+    return plan.resume and int(model.num_timesteps) >= int(plan.hyperparams["n_timesteps"]) and (
+        plan.run_dir / "model.zip"
+    ).is_file()
 
 
 def run(args: argparse.Namespace, command: str) -> Path:
@@ -421,11 +759,41 @@ def run(args: argparse.Namespace, command: str) -> Path:
 
     torch.set_num_threads(max(1, int(args.threads)))
     plan = plan_run(args, command)
-    model = build_model(plan)
-    write_config(plan)
-    seg = learn(model, plan, progress=not args.no_progress)
-    record(model, plan, seg)
-    if seg.interrupted:
+    model, plan = build_model(plan)
+    if plan.resume:
+        steps, used = plan.checkpoint
+        if plan.skipped:
+            print(f"note: skipped {len(plan.skipped)} newer checkpoint(s) that cannot be used: "
+                  + "; ".join(f"{p.name} ({why})" for p, why in plan.skipped), file=sys.stderr)
+        if _finished(model, plan):
+            target = plan.hyperparams["n_timesteps"]
+            print(f"{plan.run_dir} is finished: {steps} agent-steps trained (target {target}); nothing to do. "
+                  f"To train further, give --total-timesteps above {steps}.")
+            return plan.run_dir
+        print(f"resuming {plan.run_dir} from {used.name} at {steps} agent-steps")
+    created = not plan.run_dir.exists()
+    try:
+        with run_lock(plan.run_dir, command), _Interrupts() as guard:
+            if plan.resume:
+                if checkpoints(plan.run_dir)[:1] != list(plan.candidates[:1]):
+                    raise InputError(f"{plan.run_dir} changed while its checkpoint was loading; try again")
+            else:
+                _check_new_folder(plan.run_dir, plan.overwrite, probe_lock=False)
+            with guard.saving():
+                if plan.overwrite:
+                    _remove_run(plan.run_dir)
+                for p, _ in plan.skipped:  # out of the way of later resumes; kept for inspection
+                    os.replace(p, p.with_name(p.name + ".corrupt"))
+                write_config(plan)
+            seg = learn(model, plan, progress=not args.no_progress, guard=guard)
+            with guard.saving():
+                record(model, plan, seg)
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                plan.run_dir.rmdir()  # only if still empty: a run that failed before writing
+        raise
+    if seg.interrupted or guard.pressed:
         raise TrainingInterrupted(f"checkpoint saved; continue with --resume {plan.run_dir}")
     return plan.run_dir
 
@@ -444,8 +812,10 @@ def _versions() -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    entry = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0], epilog=EPILOG,
+                                formatter_class=HelpFormatter)
     add_train_args(p)
     args = p.parse_args(argv)
 
@@ -453,7 +823,7 @@ def main(argv: list[str] | None = None) -> int:
         run(args, command=command_line(PROG, argv))
         return 0
 
-    return report_errors(train)
+    return exit_status(report_errors(train), entry)
 
 
 if __name__ == "__main__":  # pragma: no cover
