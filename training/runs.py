@@ -174,7 +174,7 @@ def lock_holder(run_dir: Path) -> dict[str, Any] | None:
     try:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
-        return holder or {}
+        return holder or _wait_for_record(fd) or {}
     finally:
         os.close(fd)  # closing drops the probe's shared lock
     return None
@@ -202,6 +202,20 @@ def _flock_exclusive(fd: int, tries: int = 5) -> bool:
     return False
 
 
+def _wait_for_record(fd: int, timeout: float = 2.0) -> dict[str, Any] | None:
+    """The lock record of the owner that has just taken the lock (it writes the record
+    right after its ``flock``; give it a moment)."""
+    import time
+
+    t0 = time.monotonic()
+    while True:
+        os.lseek(fd, 0, os.SEEK_SET)
+        holder = _read_holder(os.read(fd, 1 << 16).decode(errors="replace"))
+        if holder or time.monotonic() - t0 > timeout:
+            return holder
+        time.sleep(0.05)
+
+
 @contextlib.contextmanager
 def run_lock(run_dir: Path, command: str = "") -> Iterator[dict[str, Any] | None]:
     """Own ``run_dir`` (created if missing) for the duration of the ``with`` block.
@@ -223,7 +237,7 @@ def run_lock(run_dir: Path, command: str = "") -> Iterator[dict[str, Any] | None
     for _ in range(20):
         fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         if not _flock_exclusive(fd):
-            holder = _read_holder(os.read(fd, 1 << 16).decode(errors="replace"))
+            holder = _wait_for_record(fd)
             os.close(fd)
             raise busy_error(run_dir, holder)
         try:  # the file may have been unlinked by its owner between our open and flock
