@@ -103,11 +103,11 @@ def _sweep(args, argv) -> int:
 
 
 def add_avoidance_args(p) -> None:
-    """Options of eq. 19 (``u_avd``); defaults are the docs/paper-notes.md §3 reading."""
+    """Options of eq. 19 (``u_avd``); defaults: see docs/paper-notes.md §3."""
     from .avoidance import CENTRES, ESCAPES
 
     p.add_argument("--centre", choices=list(CENTRES), default="centroid",
-                   help="centre of the control set in eq. 19 (default: centroid, docs/paper-notes.md §3)")
+                   help="centre of the control set in eq. 19 (default: centroid; docs/paper-notes.md §3)")
     p.add_argument("--head-on-cone", type=finite_float(0.0, 90.0, max_inclusive=False), default=0.0, metavar="DEG",
                    help="turn right whenever the intruder is ahead within DEG of the nose and closing "
                         "(default 0: exact-symmetry tie-break only)")
