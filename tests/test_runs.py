@@ -383,3 +383,17 @@ def test_sigkill_keeps_the_segment_and_resume_takes_over(yaml_file, tmp_path, ca
     assert new["status"] == "finished" and new["start_steps"] == steps[0]
     assert info["wall_time_s"] == pytest.approx(killed["wall_time_s"] + new["wall_time_s"], abs=0.02)
     assert not (run / R.LOCK_NAME).exists()
+
+
+def test_train_says_when_a_flag_replaces_a_set_value(yaml_file, tmp_path, capsys):
+    import argparse
+
+    from training.train import add_train_args, plan_run
+
+    p = argparse.ArgumentParser()
+    add_train_args(p)
+    args = p.parse_args(["--hyperparams", str(yaml_file), "--n-uavs", "3", "--set", "n_uavs=2",
+                         "--out", str(tmp_path / "r")])
+    plan = plan_run(args, "test")  # planning only: nothing is written
+    assert plan.env.n_uavs == 3 and not (tmp_path / "r").exists()
+    assert "note: --n-uavs/--evader sets n_uavs=3; ignoring --set n_uavs=2" in capsys.readouterr().err
