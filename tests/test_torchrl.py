@@ -358,8 +358,9 @@ def test_benchmarl_task_config_is_checked():
     assert UAVPursuitTask.PURSUIT_EVASION.get_from_yaml().cfg.agent_target
     with pytest.raises(TypeError, match="unknown config keys"):
         UAVPursuitTask.TRACK.get_task({"n_uav": 3})
-    with pytest.raises(ValueError, match="continuous"):
-        task.get_env_fun(num_envs=2, continuous_actions=False, seed=0, device="cpu")
+    assert task.supports_discrete_actions()  # BenchMARL's choice overrides the YAML (tests/test_discrete.py)
+    disc = task.get_env_fun(num_envs=2, continuous_actions=False, seed=0, device="cpu")()
+    assert disc.config.continuous_actions is False and disc.action_spec["uav", "action"].space.n == 15
     env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
     assert task.observation_spec(env)["uav", "observation"].shape == (2, env.core.obs_dim)
     assert set(task.info_spec(env)["uav", "info"].keys()) >= {"tracking_cost", "min_separation", "accel"}

@@ -9,7 +9,9 @@ Two tasks, each with a YAML config shipped in ``uav_pursuit_env/benchmarl_conf/u
   ``"target"`` that learns to evade (competitive, as BenchMARL's ``simple_tag``).
 
 The env is natively batched, so BenchMARL steps ``n_envs_per_worker`` episodes in one call
-instead of wrapping copies in a ``SerialEnv``. Continuous actions only.
+instead of wrapping copies in a ``SerialEnv``. Continuous and discrete actions: BenchMARL
+sets ``continuous_actions`` from the algorithm (MAPPO/IPPO/MADDPG continuous, QMIX/VDN
+discrete; the discrete set is :mod:`uav_pursuit_env.actions`), overriding the YAML's.
 
 >>> from benchmarl.algorithms import MappoConfig
 >>> from benchmarl.experiment import Experiment, ExperimentConfig
@@ -57,16 +59,15 @@ class UAVPursuitClass(TaskClass):
         return resolve_config(dict(self.config))
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device) -> Any:
-        if not continuous_actions:
-            raise ValueError("the UAV pursuit tasks have continuous actions only (continuous_actions=False asked)")
-        cfg = self.cfg
+        # BenchMARL asks for the kind its algorithm needs (QMIX/VDN/IQL: discrete)
+        cfg = self.cfg.replace(continuous_actions=bool(continuous_actions))
         return lambda: UAVPursuitTorchRLEnv(num_envs=num_envs, config=cfg, device=device, seed=seed)
 
     def supports_continuous_actions(self) -> bool:
         return True
 
     def supports_discrete_actions(self) -> bool:
-        return False
+        return True
 
     def has_render(self, env: EnvBase) -> bool:
         return False

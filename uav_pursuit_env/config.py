@@ -71,6 +71,12 @@ class UAVPursuitConfig:
     uy_max: float = 2.0
     """Maximum lateral acceleration, m/s²."""
 
+    # --- actions ------------------------------------------------------------------------
+    continuous_actions: bool = True
+    """``True``: each action is a ``Box(-1, 1, (2,))`` command; ``False`` (mpe2's name): a
+    ``Discrete(15)`` index into a grid of those commands, the zero command included (the
+    target agent: ``Discrete(9)``); the table is in :mod:`uav_pursuit_env.actions`."""
+
     # --- target ---------------------------------------------------------------------------
     w_max: float = 60.0 / 3.6
     """Maximum target speed, m/s (60 km/h)."""

@@ -9,13 +9,14 @@ Stable-Baselines3 VecEnv over the same batched core.
 =====================  ==========================================================
 Import                 ``from uav_pursuit_env import uav_pursuit_v0``
 Registered as          ``pettingzoo.make("parallel", "uav_pursuit/UAVPursuit-v0")``
-Actions                continuous
+Actions                continuous (default) or discrete (``continuous_actions=False``)
 Parallel API           yes
 Manual control         no
 Agents                 ``uav_0 … uav_{N-1}`` (+ ``target`` when ``evader="agent"``)
 Agents count           ``n_uavs`` (+1)
-Action shape           ``(2,)``
-Action values          ``Box(-1, 1, (2,), float32)``
+Action shape           ``(2,)``; discrete: ``()``
+Action values          ``Box(-1, 1, (2,), float32)``; discrete: ``Discrete(15)``
+                       (``target``: ``Discrete(9)``)
 Observation shape      ``(7 + 5K,)``, ``K = min(k_neighbors, n_uavs - 1)``
                        (``target``: ``(2 + 4 n_uavs,)``)
 Observation values     ``Box`` float32, scaled to O(1); finite bounds where known
@@ -37,6 +38,13 @@ applied (global frame, m/s²) is ``infos[agent]["accel"]`` and the size of the c
 
 The ``target`` agent (``evader="agent"``) commands its velocity in the global frame:
 ``w = w_max * a`` with ``a`` clipped to the unit disc.
+
+With ``continuous_actions=False`` an action is an index into a fixed grid of these
+normalised commands (15 for a UAV, longitudinal ``{-1, 0, 1}`` × lateral ``{-1, -0.5, 0,
+0.5, 1}``, index 0 the zero command; 9 for the target: stand still or one of 8 headings
+at ``w_max``), turned into the continuous command before the core steps; the tables are
+in :mod:`uav_pursuit_env.actions`. A non-integer or out-of-range index raises
+``InputError``.
 
 Observations
 ------------
@@ -108,6 +116,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
+from . import actions as act_sets
 from . import observation as ob
 from .config import UAVPursuitConfig, field_docs, resolve_config
 from .core import UAVPursuitCore
@@ -160,12 +169,12 @@ class UAVPursuitParallelEnv(ParallelEnv):
         self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
         self.agents: list[str] = []
         uav_obs = ob.observation_space(cfg)
-        act = ob.action_space()
+        act = act_sets.action_space(cfg)  # created once: checkers compare space identity
         self.observation_spaces = {a: uav_obs for a in self.uav_agents}
         self.action_spaces = {a: act for a in self.uav_agents}
         if cfg.agent_target:
             self.observation_spaces[TARGET] = ob.target_observation_space(cfg)
-            self.action_spaces[TARGET] = ob.action_space()
+            self.action_spaces[TARGET] = act_sets.target_action_space(cfg)
         self.state_space = ob.state_space(cfg)
         self._renderer = None
         self._trail: list[np.ndarray] = []
@@ -234,8 +243,10 @@ class UAVPursuitParallelEnv(ParallelEnv):
         self.core.check_actions(arr)
         return arr, ta
 
-    @staticmethod
-    def _one_action(agent, act) -> np.ndarray:
+    def _one_action(self, agent, act) -> np.ndarray:
+        if not self.config.continuous_actions:  # an index into the table (uav_pursuit_env.actions)
+            table = act_sets.TARGET_ACTIONS if agent == TARGET else act_sets.UAV_ACTIONS
+            return act_sets.decode(act, table, shape=(), what=f"action of {agent!r}")
         x = np.asarray(act, dtype=np.float64)
         if x.shape != (2,):
             raise ValueError(f"action of {agent!r} must have shape (2,), got {x.shape}")

@@ -28,7 +28,8 @@ core; ``"sync"``/``"async"`` build Gymnasium's own vector envs of :class:`UAVTra
 Spaces, reward and episode end are the PettingZoo env's for one UAV (see
 :mod:`uav_pursuit_env.env`): observation ``Box((7,), float32)`` (target relative position
 and velocity in the body frame, own speed, own heading; no neighbour slots with one UAV),
-action ``Box(-1, 1, (2,), float32)``, reward ``-mean_step |y - z|^2 /
+action ``Box(-1, 1, (2,), float32)`` (``Discrete(15)`` with ``continuous_actions=False``,
+:mod:`uav_pursuit_env.actions`), reward ``-mean_step |y - z|^2 /
 reward_distance_scale^2``, truncation after ``max_cycles`` steps. ``info`` holds the episode
 metrics so far (``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``, ``accel``,
 ``step``). The id fixes ``n_uavs=1`` and the evader as keyword overrides, so they take
@@ -45,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .actions import UAV_ACTIONS, action_space, decode
 from .config import UAVPursuitConfig, resolve_config
 from .errors import ConfigError, InputError
 from .observation import observation_space
@@ -105,7 +107,7 @@ class UAVTrackEnv(gym.Env):
 
         self.core = UAVPursuitCore(cfg, num_envs=1)
         self.observation_space = uav_observation_space(cfg)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.action_space = action_space(cfg)  # Box, or Discrete(15) with continuous_actions=False
         self._started = False
         self._finished = False
         self._trail: list[np.ndarray] = []
@@ -132,11 +134,14 @@ class UAVTrackEnv(gym.Env):
             raise RuntimeError("step() before reset(); call reset() first")
         if self._finished:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise InputError(f"action must have shape (2,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InputError(f"action must be finite, got {a}")
+        if not self.config.continuous_actions:
+            a = decode(action, UAV_ACTIONS, shape=(), what="action")
+        else:
+            a = np.asarray(action, dtype=np.float64)
+            if a.shape != (2,):
+                raise InputError(f"action must have shape (2,), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"action must be finite, got {a}")
         res = self.core.step(a.reshape(1, 1, 2))
         term, trunc = bool(res.terminated[0]), bool(res.truncated[0])
         self._finished = term or trunc

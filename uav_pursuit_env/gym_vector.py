@@ -22,10 +22,14 @@ episode metrics so far: ``tracking_cost``, ``rms_distance``, ``clip``, ``clip_to
 (per UAV), ``min_separation``, ``collisions`` (its copy's), ``step``.
 
 With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
-observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
+observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)`` (indices
+``(num_envs,)`` with ``continuous_actions=False``).
+
+Actions: ``Box(-1, 1, (2,))`` per sub-env, or ``Discrete(15)`` with
+``continuous_actions=False`` (one index per sub-env; :mod:`uav_pursuit_env.actions`).
 
 Seeding: ``reset(seed=s)`` reseeds the core's one generator (one int seeds the batch).
-Bad actions (wrong shape, NaN/inf) raise ``InputError`` before anything changes.
+Bad actions (wrong shape, NaN/inf, a non-integer or out-of-range index) raise ``InputError`` before anything changes.
 """
 
 from __future__ import annotations
@@ -34,10 +38,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .actions import TARGET_ACTIONS, UAV_ACTIONS, action_space, decode
 from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore
 from .errors import ConfigError, InputError
@@ -72,7 +76,7 @@ class UAVPursuitVectorEnv(VectorEnv):
         self.num_envs = self.n_envs * self.n_uavs
         self.render_mode = None
         self.single_observation_space = uav_observation_space(cfg)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.single_action_space = action_space(cfg)  # Box, or Discrete(15) (continuous_actions=False)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
@@ -95,12 +99,17 @@ class UAVPursuitVectorEnv(VectorEnv):
         return obs.reshape(self.num_envs, -1), self._infos()
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InputError("actions must be finite (got NaN or inf)")
+        if not self.config.continuous_actions:
+            a = decode(actions, UAV_ACTIONS, shape=(self.num_envs,))
+        else:
+            a = np.asarray(actions, dtype=np.float64)
+            if a.shape != (self.num_envs, 2):
+                raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise InputError("actions must be finite (got NaN or inf)")
         ta = self.target_policy(self.core.target_observe()) if self.config.agent_target else None
+        if ta is not None and not self.config.continuous_actions:
+            ta = decode(ta, TARGET_ACTIONS, shape=(self.n_envs,), what="target_policy actions")
         res = self.core.step(a.reshape(self.n_envs, self.n_uavs, 2), ta)
         N = self.n_uavs
         terminations = np.repeat(res.terminated, N)

@@ -11,7 +11,11 @@ key                               shape            content
 ``("uav", "observation")``        ``(E, N, D)``    the UAVs' observations (layout:
                                                    :mod:`uav_pursuit_env.core`), float32
 ``("uav", "action")``             ``(E, N, 2)``    normalised body-frame commands in
-                                                   ``[-1, 1]`` (Box semantics: clipped)
+                                                   ``[-1, 1]`` (Box semantics: clipped);
+                                                   with ``continuous_actions=False``
+                                                   ``(E, N)`` int64 indices, a
+                                                   ``Categorical(15)`` spec
+                                                   (:mod:`uav_pursuit_env.actions`)
 ``("uav", "reward")``             ``(E, N, 1)``    per-UAV reward
 ``("uav", "info", k)``            ``(E, N, 1)``    episode metrics so far: ``tracking_cost``,
                                                    ``rms_distance``, ``clip``, ``clip_total``
@@ -27,7 +31,8 @@ key                               shape            content
 
 With ``evader="agent"`` a second group ``"target"`` (one agent) carries
 ``("target", "observation")`` ``(E, 1, 2+4N)``, ``("target", "action")`` ``(E, 1, 2)``
-(a velocity command in the unit disc, scaled by ``w_max``), ``("target", "reward")``
+(a velocity command in the unit disc, scaled by ``w_max``; discrete: ``(E, 1)``
+``Categorical(9)``), ``("target", "reward")``
 (the mean tracking term, positive), its done keys and ``("target", "info")``
 (``tracking_cost``: the team mean, ``min_separation``, ``collisions``, ``steps``).
 
@@ -57,6 +62,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .actions import TARGET_ACTIONS, UAV_ACTIONS, decode
 from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore, state_dim, target_obs_dim
 from .errors import InputError
@@ -109,7 +115,7 @@ class UAVPursuitTorchRLEnv(EnvBase):
         self._make_specs()
 
     # ------------------------------------------------------------------------------ specs
-    def _group_specs(self, n: int, obs_spec, info_keys, extra_info=None):
+    def _group_specs(self, n: int, obs_spec, info_keys, extra_info=None, n_table=None):
         E, dev = self.num_envs, self.device
         info = {k: Unbounded(shape=(E, n, 1), dtype=torch.float32, device=dev) for k in info_keys}
         info.update(extra_info or {})
@@ -119,9 +125,12 @@ class UAVPursuitTorchRLEnv(EnvBase):
             shape=(E, n),
             device=dev,
         )
-        act = Composite(
-            action=Bounded(-1.0, 1.0, shape=(E, n, 2), dtype=torch.float32, device=dev), shape=(E, n), device=dev
-        )
+        if self.config.continuous_actions:
+            action = Bounded(-1.0, 1.0, shape=(E, n, 2), dtype=torch.float32, device=dev)
+        else:  # one index per agent into the table of uav_pursuit_env.actions
+            n_act = len(UAV_ACTIONS) if n_table is None else n_table
+            action = Categorical(n_act, shape=(E, n), dtype=torch.int64, device=dev)
+        act = Composite(action=action, shape=(E, n), device=dev)
         rew = Composite(reward=Unbounded(shape=(E, n, 1), dtype=torch.float32, device=dev), shape=(E, n), device=dev)
         done = Composite(_done_specs((E, n, 1), dev), shape=(E, n), device=dev)
         return obs, act, rew, done
@@ -136,7 +145,7 @@ class UAVPursuitTorchRLEnv(EnvBase):
         groups = {UAV_GROUP: self._group_specs(N, uav_obs, _UAV_INFO, accel)}
         if self.agent_target:
             t_obs = Unbounded(shape=(E, 1, target_obs_dim(cfg)), dtype=torch.float32, device=dev)
-            groups[TARGET_GROUP] = self._group_specs(1, t_obs, _TARGET_INFO)
+            groups[TARGET_GROUP] = self._group_specs(1, t_obs, _TARGET_INFO, n_table=len(TARGET_ACTIONS))
         self.observation_spec = Composite(
             {g: s[0] for g, s in groups.items()},
             state=Unbounded(shape=(E, state_dim(cfg)), dtype=torch.float32, device=dev),
@@ -218,6 +227,10 @@ class UAVPursuitTorchRLEnv(EnvBase):
         a = tensordict.get((group, "action"), None)
         if a is None:
             raise InputError(f"missing action key ({group!r}, 'action')")
+        if not self.config.continuous_actions:
+            table = UAV_ACTIONS if group == UAV_GROUP else TARGET_ACTIONS
+            idx = a.detach().cpu().numpy()
+            return decode(idx, table, shape=(self.num_envs, n), what=f"({group!r}, 'action')")
         a = a.detach().cpu().to(torch.float64).numpy()
         if a.shape != (self.num_envs, n, 2):
             raise InputError(f"({group!r}, 'action') must have shape {(self.num_envs, n, 2)}, got {a.shape}")

@@ -10,7 +10,13 @@ expects, their sub-envs' infos carry ``terminal_observation`` and
 ``pettingzoo_env_to_vec_env_v1`` route does not fill the first two.
 
 With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
-observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
+observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)`` (with
+``continuous_actions=False``: indices ``(num_envs,)`` into
+:data:`uav_pursuit_env.actions.TARGET_ACTIONS`).
+
+With ``continuous_actions=False`` the action space is ``Discrete(15)`` and ``step``
+takes one index per sub-env, shape ``(num_envs * n_uavs,)`` (see
+:mod:`uav_pursuit_env.actions`).
 
 Bad actions (wrong shape, NaN/inf) raise ``InputError`` (a ``ValueError``) before
 anything changes.
@@ -29,10 +35,11 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
+from .actions import TARGET_ACTIONS, UAV_ACTIONS, action_space, decode
 from .config import UAVPursuitConfig, resolve_config
 from .core import StepResult, UAVPursuitCore
 from .errors import InputError
-from .observation import action_space, observation_space
+from .observation import observation_space
 
 
 class CoreVecEnv(VecEnv):
@@ -160,10 +167,15 @@ class UAVPursuitVecEnv(CoreVecEnv):
         if cfg.agent_target and target_policy is None:
             raise InputError("evader='agent' needs a target_policy(obs) -> actions callable")
         self.target_policy = target_policy
-        super().__init__(cfg, num_envs, seed, cfg.n_uavs, observation_space(cfg), action_space())
+        super().__init__(cfg, num_envs, seed, cfg.n_uavs, observation_space(cfg), action_space(cfg))
         self.n_uavs = self.core.N
 
     def _check_actions(self, actions) -> np.ndarray:
+        if not self.config.continuous_actions:  # Discrete: one index per sub-env
+            a = np.asarray(actions)
+            if a.shape in ((self.num_envs, 1), (self.n_envs, self.n_uavs)):
+                a = a.reshape(self.num_envs)
+            return decode(a, UAV_ACTIONS, shape=(self.num_envs,)).reshape(self.n_envs, self.n_uavs, 2)
         a = np.asarray(actions, dtype=np.float64)
         if a.shape not in ((self.num_envs, 2), (self.n_envs, self.n_uavs, 2)):
             raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
@@ -173,6 +185,8 @@ class UAVPursuitVecEnv(CoreVecEnv):
 
     def _core_step(self, actions: np.ndarray) -> StepResult:
         ta = self.target_policy(self.core.target_observe()) if self.config.agent_target else None
+        if ta is not None and not self.config.continuous_actions:
+            ta = decode(ta, TARGET_ACTIONS, shape=(self.n_envs,), what="target_policy actions")
         return self.core.step(actions, ta)
 
     def _sub_obs(self, core_obs: np.ndarray) -> np.ndarray:
