@@ -152,6 +152,9 @@ _on_import("pettingzoo", _register_pettingzoo)
 
 
 def _register_gymnasium() -> None:
+    gym_env = sys.modules.get(f"{__name__}.gym_env")
+    if gym_env is not None and not hasattr(gym_env, "register_gymnasium"):
+        return  # gymnasium was first imported by gym_env itself, which registers when it is loaded
     from .gym_env import register_gymnasium  # Gymnasium ids: uav_pursuit/UAVTrack-v0, ... (gym_env.py)
 
     register_gymnasium()

@@ -74,6 +74,9 @@ def register_gymnasium() -> None:
             )
 
 
+register_gymnasium()  # for a process whose first import of gymnasium was this module's
+
+
 def uav_observation_space(cfg: UAVPursuitConfig) -> spaces.Box:
     """The ``Box`` of one UAV's observation (:func:`uav_pursuit_env.observation.observation_space`)."""
     return observation_space(cfg)
