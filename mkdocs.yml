@@ -1,0 +1,57 @@
+# The documentation site: `make docs` builds it into site/ (git-ignored) with
+# `mkdocs build --strict`; `make test` builds it strictly too (tests/test_docs.py).
+site_name: uav-pursuit
+site_description: Collision-avoiding worst-case target tracking for teams of fixed-wing UAVs
+docs_dir: docs
+site_dir: site
+strict: true
+exclude_docs: |
+  hooks.py
+hooks:
+  - docs/hooks.py
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+    - navigation.top
+nav:
+  - Home: index.md
+  - The environment: env.md
+  - API reference: api.md
+  - The tracker: tracker.md
+  - Paper notes and interpretations: paper-notes.md
+  - Reproduction: reproduction.md
+  - Training and comparison: training.md
+  - Benchmarks: benchmarks.md
+  - Integrations: integrations.md
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            separate_signature: true
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+  links:
+    not_found: warn
+    absolute_links: warn
+    unrecognized_links: warn
