@@ -9,6 +9,7 @@ docutils cannot render fails it.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -54,11 +55,9 @@ def test_snippets_run(page, tmp_path, monkeypatch, capsys):
 
 def test_module_docstrings_render_without_docutils_warnings():
     _need("docutils")
-    sys.path.insert(0, str(DOCS))
-    try:
-        import hooks
-    finally:
-        sys.path.remove(str(DOCS))
+    spec = importlib.util.spec_from_file_location("uav_pursuit_docs_hooks", DOCS / "hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
     seen = set()
     for page in PAGES:
         for module in re.findall(r"^<!-- rst-doc: ([\w.]+) -->$", (DOCS / page).read_text(), re.M):

@@ -272,7 +272,9 @@ def state_space(cfg: UAVPursuitConfig) -> spaces.Box:
 
 
 def action_space() -> spaces.Box:
-    """The action ``Box(-1, 1, (2,))`` of every agent (UAVs and the target)."""
+    """The continuous action ``Box(-1, 1, (2,))`` of every agent (UAVs and the target);
+    :func:`uav_pursuit_env.actions.action_space` gives the configured one (``Discrete``
+    with ``continuous_actions=False``)."""
     from gymnasium import spaces
 
     return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)

@@ -112,6 +112,7 @@ _IRRELEVANT_FIELDS = frozenset(
         "k_neighbors", "sensing_range", "w_max", "evader", "horizon_dt", "max_cycles",
         "reward_distance_scale", "safety_distance", "sep_penalty", "collision_penalty",
         "terminate_on_collision", "obs_pos_scale", "obs_vel_scale", "render_size", "render_view",
+        "continuous_actions",  # how actions are encoded, not what the dynamics allow
     }
 )
 
