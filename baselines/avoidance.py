@@ -54,8 +54,16 @@ Blend and Problem 1 (eqs. 22–26)
     ``u(gamma) = u_avd + gamma s_cas``, ``s_cas = (u* - u_avd)/gamma_max``,
     ``gamma_max = |u* - u_avd|``; ``J_th = (1 + alpha) J_worst(u*)``; the command is
     ``u(gamma)`` for the **smallest** feasible ``gamma`` in ``[0, gamma_max]`` with
-    ``J_worst(u(gamma)) <= J_th``. Activation (Assumption 3): only if the nearest other UAV
-    is within ``r_th``; otherwise, and whenever ``alpha = 0``, the command is exactly ``u*``.
+    ``J_worst(u(gamma)) <= J_th``. Activation: only if an observed UAV is within ``r_th``,
+    option ``activation``: ``"le"`` (``d <= r_th``, Algorithm 1 line 2) or ``"lt"``
+    (``d < r_th``, Assumption 3); otherwise, and whenever ``alpha = 0``, the command is
+    exactly ``u*``.
+
+    * **Budget** (option ``budget``): ``"worst"`` is the above. ``"eq11"`` puts eq. 11's
+      current-distance term ``d0 = |z0 - y0|^2`` (which does not depend on ``u``) into the
+      cost of Problem 1: ``d0 + J_worst(u) <= (1 + alpha) (d0 + J*)``, i.e.
+      ``J_th = J* + alpha (J* + d0)``, the ``"worst"`` budget at ``alpha (1 + d0 / J*)``.
+      ``u*`` is the same under both.
 
     * ``line_search="exact"``: ``J`` is convex along the segment, so ``{J <= J_th}`` is an
       interval ``[gamma_L, gamma_max]``; ``gamma_L`` by bisection (to 1e-15 of
@@ -85,9 +93,21 @@ from uav_pursuit_env.tracking import quadratic_form_cost_xy, quadratic_form_xy, 
 LINE_SEARCHES = ("exact", "sampling")
 CENTRES = ("centroid", "origin", "velocity", "box")
 ESCAPES = ("position", "cpa")
+ACTIVATIONS = ("le", "lt")
+BUDGETS = ("worst", "eq11")
 # the kernels' integer flags for the choices above (compile-time constants in numba)
 CENTRE_CENTROID, CENTRE_ORIGIN, CENTRE_VELOCITY, CENTRE_BOX = (CENTRES.index(c) for c in CENTRES)
 ESCAPE_POSITION, ESCAPE_CPA = (ESCAPES.index(e) for e in ESCAPES)
+ACTIVATION_LE, ACTIVATION_LT = (ACTIVATIONS.index(a) for a in ACTIVATIONS)
+BUDGET_WORST, BUDGET_EQ11 = (BUDGETS.index(b) for b in BUDGETS)
+
+#: The default reading (docs/paper-notes.md §3.10): the one that reproduces the paper's figures.
+DEFAULT_CENTRE = "centroid"
+DEFAULT_ESCAPE = "position"
+DEFAULT_ACTIVATION = "le"
+DEFAULT_BUDGET = "worst"
+#: The literal reading of eq. 19 (the defaults before issue 7): ``centre="centroid"``, ``escape="position"``.
+LITERAL_READING = {"centre": "centroid", "escape": "position"}
 _CENTROID_NODES = 64
 _BOUNDARY_SAMPLES = 129
 _INNER_RTOL = 1e-10  # relative tolerance on (v_min/h)^2 for "inside the inner disc"
@@ -104,6 +124,16 @@ def centre_flag(centre: str) -> int:
 def escape_flag(escape: str) -> int:
     """The kernel flag (``ESCAPE_*``) of an ``escape`` name of :data:`ESCAPES`."""
     return ESCAPES.index(escape)
+
+
+def activation_flag(activation: str) -> int:
+    """The kernel flag (``ACTIVATION_*``) of an ``activation`` name of :data:`ACTIVATIONS`."""
+    return ACTIVATIONS.index(activation)
+
+
+def budget_flag(budget: str) -> int:
+    """The kernel flag (``BUDGET_*``) of a ``budget`` name of :data:`BUDGETS`."""
+    return BUDGETS.index(budget)
 
 
 # ------------------------------------------------------------------------------------------
@@ -196,13 +226,14 @@ def best_boundary_point_xy(gx, gy, ex, ey, s, h, lim):  # pragma: no cover - com
 
 @njit(cache=True, error_model="numpy")
 def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, cone_cos,
-                      escape_mode):  # pragma: no cover
+                      escape_mode, activation_mode=ACTIVATION_LE):  # pragma: no cover
     """Combined ``u_avd`` (eqs. 19, 27, 28) for neighbours at body-frame offsets ``nb``
     ``(K, 2)`` (other minus own), relative velocities ``nbv`` ``(K, 2)`` (other minus own;
     zeros when unknown) and validity ``mask`` ``(K,)``. ``cone_cos``: cosine of the
     head-on cone half-angle (``> 1`` disables the cone); ``escape_mode``: index into
-    :data:`ESCAPES`. Returns ``(lon, lat, n_intruders)``; with no intruder within ``r_th``
-    the command is ``(0, 0)``."""
+    :data:`ESCAPES`; ``activation_mode``: index into :data:`ACTIVATIONS` (an intruder counts
+    at ``d <= r_th``, Algorithm 1, or ``d < r_th``, Assumption 3). Returns ``(lon, lat,
+    n_intruders)``; with no intruder within ``r_th`` the command is ``(0, 0)``."""
     if centre_mode == CENTRE_ORIGIN:
         gx, gy = 0.0, 0.0
     elif centre_mode == CENTRE_VELOCITY:
@@ -219,7 +250,7 @@ def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, 
             continue
         rx, ry = -nb[k, 0], -nb[k, 1]  # escape direction: from the other UAV to this one
         dist = math.sqrt(rx * rx + ry * ry)
-        if dist > r_th:
+        if dist > r_th or (activation_mode == ACTIVATION_LT and dist >= r_th):
             continue
         vx, vy = nbv[k, 0], nbv[k, 1]
         closing = nb[k, 0] * vx + nb[k, 1] * vy <= 0.0  # range rate <= 0 (or unknown)
@@ -263,10 +294,14 @@ def avoidance_body_xy(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, 
 # Problem 1
 # ------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
-def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus):  # pragma: no cover
+def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus,
+                  budget_mode=BUDGET_WORST):  # pragma: no cover
     """Solve Problem 1 on the segment from ``u_avd`` to ``u*`` (body frame). ``taus``:
     empty for the exact line search, else the sampled ``gamma / gamma_max`` in [0, 1].
-    Returns ``(lon, lat, gamma, gamma_max)``."""
+    ``budget_mode``: index into :data:`BUDGETS`; with ``BUDGET_EQ11`` the cost of Problem 1
+    carries eq. 11's current-distance term ``d0 = |z0 - y0|^2 = dx^2 + dy^2``, so the budget
+    ``J + d0 <= (1 + alpha) (J* + d0)`` reads ``J <= J* + alpha (J* + d0)``
+    (docs/paper-notes.md §3.6). Returns ``(lon, lat, gamma, gamma_max)``."""
     gx, gy = usx - uax, usy - uay
     gmax = math.sqrt(gx * gx + gy * gy)
     if alpha <= 0.0 or gmax == 0.0:
@@ -274,7 +309,10 @@ def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus):  #
     px, py, qx, qy, lam = quadratic_form_xy(0.0, 0.0, s, 0.0, dx, dy, h, w_max)
     j_star = worst_case_cost_xy(usx, usy, 0.0, 0.0, s, 0.0, dx, dy, h, w_max, 1.0)
     f_star = quadratic_form_cost_xy(usx, usy, px, py, qx, qy, lam)
-    f_th = f_star + alpha * j_star / (h * h * h * h)  # J <= (1 + alpha) J*  <=>  f <= f_th
+    j_ref = j_star  # the budget's reference cost: J* (Problem 1 on J_worst), or J* + d0 (eq. 11)
+    if budget_mode == BUDGET_EQ11:
+        j_ref += dx * dx + dy * dy  # d0: the offset of the target from the UAV at the origin
+    f_th = f_star + alpha * j_ref / (h * h * h * h)  # J <= J* + alpha j_ref  <=>  f <= f_th
     cx = -s / h
     ri2 = (lim[0] / h) ** 2
     # "inside the inner disc" beyond rounding (u_avd and u* may lie on its circle)
@@ -328,11 +366,11 @@ def blend_body_xy(s, dx, dy, usx, usy, uax, uay, alpha, h, w_max, lim, taus):  #
 @njit(cache=True, error_model="numpy")
 def tracker_batch(s, d, nb, nbv, mask, u_star, alpha, r_th, h, w_max, lim, taus, centre_mode,
                   head_on_tol, cone_cos, escape_mode, out, u_avd, gamma, gamma_max,
-                  active):  # pragma: no cover
+                  active, activation_mode=ACTIVATION_LE, budget_mode=BUDGET_WORST):  # pragma: no cover
     """The whole avoidance step for ``n`` UAVs (body frame); ``u_star`` given."""
     for i in range(s.shape[0]):
         ax, ay, cnt = avoidance_body_xy(s[i], nb[i], nbv[i], mask[i], r_th, h, lim, centre_mode,
-                                        head_on_tol, cone_cos, escape_mode)
+                                        head_on_tol, cone_cos, escape_mode, activation_mode)
         active[i] = cnt > 0
         u_avd[i, 0], u_avd[i, 1] = ax, ay
         if cnt == 0:
@@ -341,7 +379,7 @@ def tracker_batch(s, d, nb, nbv, mask, u_star, alpha, r_th, h, w_max, lim, taus,
             gamma_max[i] = 0.0
             continue
         ux, uy, g, gm = blend_body_xy(
-            s[i], d[i, 0], d[i, 1], u_star[i, 0], u_star[i, 1], ax, ay, alpha, h, w_max, lim, taus[i]
+            s[i], d[i, 0], d[i, 1], u_star[i, 0], u_star[i, 1], ax, ay, alpha, h, w_max, lim, taus[i], budget_mode
         )
         out[i, 0], out[i, 1] = ux, uy
         gamma[i] = g
@@ -351,13 +389,18 @@ def tracker_batch(s, d, nb, nbv, mask, u_star, alpha, r_th, h, w_max, lim, taus,
 # ------------------------------------------------------------------------------------------
 # array API (global frame)
 # ------------------------------------------------------------------------------------------
-def _check(line_search: str, centre: str, escape: str = "position", head_on_cone_deg: float = 0.0) -> None:
+def _check(line_search: str, centre: str, escape: str = DEFAULT_ESCAPE, head_on_cone_deg: float = 0.0,
+           activation: str = DEFAULT_ACTIVATION, budget: str = DEFAULT_BUDGET) -> None:
     if line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search must be one of {LINE_SEARCHES}, got {line_search!r}")
     if centre not in CENTRES:
         raise ValueError(f"centre must be one of {CENTRES}, got {centre!r}")
     if escape not in ESCAPES:
         raise ValueError(f"escape must be one of {ESCAPES}, got {escape!r}")
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
+    if budget not in BUDGETS:
+        raise ValueError(f"budget must be one of {BUDGETS}, got {budget!r}")
     if not 0.0 <= head_on_cone_deg < 90.0:
         raise ValueError(f"head_on_cone_deg must be in [0, 90), got {head_on_cone_deg!r}")
 
@@ -373,12 +416,13 @@ def draw_taus(rng: np.random.Generator, n: int, n_gamma: int) -> np.ndarray:
 
 
 def avoidance_body(speed, nb, mask, config: UAVPursuitConfig, r_th: float = 1000.0,
-                   centre: str = "centroid", head_on_tol: float = 1e-6, nbv=None,
-                   head_on_cone_deg: float = 0.0, escape: str = "position"):
+                   centre: str = DEFAULT_CENTRE, head_on_tol: float = 1e-6, nbv=None,
+                   head_on_cone_deg: float = 0.0, escape: str = DEFAULT_ESCAPE,
+                   activation: str = DEFAULT_ACTIVATION):
     """``u_avd`` (body frame) for flat arrays ``speed (n,)``, ``nb (n, K, 2)``, ``mask (n, K)``
     and optional relative velocities ``nbv (n, K, 2)`` (other minus own; ``None`` = unknown,
     taken as 0); returns ``(u_avd (n, 2), n_intruders (n,))``."""
-    _check("exact", centre, escape, head_on_cone_deg)
+    _check("exact", centre, escape, head_on_cone_deg, activation)
     s = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
     nb = np.ascontiguousarray(nb, dtype=np.float64).reshape(s.shape[0], -1, 2)
     nbv = np.zeros_like(nb) if nbv is None else np.ascontiguousarray(nbv, dtype=np.float64).reshape(nb.shape)
@@ -387,22 +431,24 @@ def avoidance_body(speed, nb, mask, config: UAVPursuitConfig, r_th: float = 1000
     cnt = np.zeros(s.shape[0], dtype=np.int64)
     _avoid_batch(s, nb, nbv, mask, float(r_th), float(config.horizon_dt), dyn.limits(config),
                  centre_flag(centre), float(head_on_tol), cone_cosine(head_on_cone_deg),
-                 escape_flag(escape), out, cnt)
+                 escape_flag(escape), activation_flag(activation), out, cnt)
     return out, cnt
 
 
 @njit(cache=True, error_model="numpy")
 def _avoid_batch(s, nb, nbv, mask, r_th, h, lim, centre_mode, head_on_tol, cone_cos, escape_mode,
-                 out, cnt):  # pragma: no cover
+                 activation_mode, out, cnt):  # pragma: no cover
     for i in range(s.shape[0]):
         out[i, 0], out[i, 1], cnt[i] = avoidance_body_xy(
-            s[i], nb[i], nbv[i], mask[i], r_th, h, lim, centre_mode, head_on_tol, cone_cos, escape_mode
+            s[i], nb[i], nbv[i], mask[i], r_th, h, lim, centre_mode, head_on_tol, cone_cos, escape_mode,
+            activation_mode,
         )
 
 
 def avoidance_command(y, v, others, config: UAVPursuitConfig, r_th: float = 1000.0, mask=None,
-                      centre: str = "centroid", head_on_tol: float = 1e-6, others_vel=None,
-                      head_on_cone_deg: float = 0.0, escape: str = "position"):
+                      centre: str = DEFAULT_CENTRE, head_on_tol: float = 1e-6, others_vel=None,
+                      head_on_cone_deg: float = 0.0, escape: str = DEFAULT_ESCAPE,
+                      activation: str = DEFAULT_ACTIVATION):
     """``u_avd`` in the GLOBAL frame for UAVs at ``y``, ``v`` (``(..., 2)``) with other UAVs
     at ``others`` (``(..., K, 2)``, optional validity ``mask`` ``(..., K)`` and optional
     velocities ``others_vel`` ``(..., K, 2)``; ``None`` = unknown, relative velocity 0).
@@ -422,16 +468,17 @@ def avoidance_command(y, v, others, config: UAVPursuitConfig, r_th: float = 1000
         ov = np.broadcast_to(np.asarray(others_vel, dtype=np.float64), others.shape)
         relv = dyn.to_body(ov - vb, vb).reshape(-1, k, 2)
     ub, cnt = avoidance_body(dyn.speed_of(v), rel.reshape(-1, k, 2), m.reshape(-1, k), config,
-                             r_th, centre, head_on_tol, relv, head_on_cone_deg, escape)
+                             r_th, centre, head_on_tol, relv, head_on_cone_deg, escape, activation)
     return dyn.to_global(ub.reshape(*shape, 2), v), cnt.reshape(shape) > 0
 
 
 def blend_command(y, v, z, u_star, u_avd, config: UAVPursuitConfig, alpha: float = 0.02,
-                  line_search: str = "exact", n_gamma: int = 100, rng=None):
+                  line_search: str = "exact", n_gamma: int = 100, rng=None, budget: str = DEFAULT_BUDGET):
     """Problem 1 in the GLOBAL frame: ``(u, gamma, gamma_max)`` for commands ``u_star``
     and ``u_avd`` (``(..., 2)``, both feasible) at UAV states ``y``, ``v`` and targets ``z``.
-    ``rng`` (Generator or seed) feeds ``line_search="sampling"`` only."""
-    _check(line_search, "centroid")
+    ``rng`` (Generator or seed) feeds ``line_search="sampling"`` only; ``budget`` is one of
+    :data:`BUDGETS`."""
+    _check(line_search, DEFAULT_CENTRE, budget=budget)
     arrs = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (y, v, z, u_star, u_avd)))
     y, v, z, us, ua = arrs
     shape = y.shape[:-1]
@@ -445,7 +492,7 @@ def blend_command(y, v, z, u_star, u_avd, config: UAVPursuitConfig, alpha: float
     gam = np.empty(n)
     gmax = np.empty(n)
     _blend_batch(s, d, usb, uab, float(alpha), float(config.horizon_dt), float(config.w_max),
-                 dyn.limits(config), taus, out, gam, gmax)
+                 dyn.limits(config), taus, budget_flag(budget), out, gam, gmax)
     u = dyn.to_global(out.reshape(*shape, 2), v)
     # where the blend returned u* exactly, return the caller's u* bit for bit
     same = (gam >= gmax).reshape(shape)
@@ -454,8 +501,9 @@ def blend_command(y, v, z, u_star, u_avd, config: UAVPursuitConfig, alpha: float
 
 
 @njit(cache=True, error_model="numpy")
-def _blend_batch(s, d, us, ua, alpha, h, w_max, lim, taus, out, gam, gmax):  # pragma: no cover
+def _blend_batch(s, d, us, ua, alpha, h, w_max, lim, taus, budget_mode, out, gam, gmax):  # pragma: no cover
     for i in range(s.shape[0]):
         out[i, 0], out[i, 1], gam[i], gmax[i] = blend_body_xy(
-            s[i], d[i, 0], d[i, 1], us[i, 0], us[i, 1], ua[i, 0], ua[i, 1], alpha, h, w_max, lim, taus[i]
+            s[i], d[i, 0], d[i, 1], us[i, 0], us[i, 1], ua[i, 0], ua[i, 1], alpha, h, w_max, lim, taus[i],
+            budget_mode,
         )

@@ -20,15 +20,17 @@ def _evaluate(args, argv) -> int:
     cfg = env_config_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
-                      line_search=args.line_search, seeds=[seeds[0], seeds[-1]])
-    rows = evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search)
+                      line_search=args.line_search, seeds=[seeds[0], seeds[-1]], **_avoidance_kw(args))
+    rows = evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search,
+                    **_avoidance_kw(args))
     print(markdown_table(rows))
     print(f"wrote {out}/summary.md, summary.csv, summary.json, episodes.csv, cost_vs_separation.png")
     return 0
 
 
 def _avoidance_kw(args) -> dict:
-    return {"centre": args.centre, "head_on_cone_deg": args.head_on_cone, "escape": args.escape}
+    return {"centre": args.centre, "head_on_cone_deg": args.head_on_cone, "escape": args.escape,
+            "activation": args.activation, "budget": args.budget}
 
 
 def _head_on(args, argv) -> int:
@@ -84,17 +86,33 @@ def _cone(text: str) -> float:
 
 
 def add_avoidance_args(p) -> None:
-    """Options of eq. 19 (``u_avd``); defaults: see docs/paper-notes.md §3."""
-    from .avoidance import CENTRES, ESCAPES
+    """Options of eq. 19 (``u_avd``), the activation test and Problem 1's budget; the
+    defaults are the tracker's (docs/paper-notes.md §3.10)."""
+    from .avoidance import (
+        ACTIVATIONS,
+        BUDGETS,
+        CENTRES,
+        DEFAULT_ACTIVATION,
+        DEFAULT_BUDGET,
+        DEFAULT_CENTRE,
+        DEFAULT_ESCAPE,
+        ESCAPES,
+    )
 
-    p.add_argument("--centre", choices=list(CENTRES), default="centroid",
-                   help="centre of the control set in eq. 19 (default: centroid; docs/paper-notes.md §3)")
+    p.add_argument("--centre", choices=list(CENTRES), default=DEFAULT_CENTRE,
+                   help=f"centre of the control set in eq. 19 (default: {DEFAULT_CENTRE}, docs/paper-notes.md §3.3)")
     p.add_argument("--head-on-cone", type=_cone, default=0.0, metavar="DEG",
                    help="turn right whenever the intruder is ahead within DEG of the nose and closing "
                         "(default 0: exact-symmetry tie-break only)")
-    p.add_argument("--escape", choices=list(ESCAPES), default="position",
-                   help="r in eq. 19: 'position' (default, from the other UAV to this one) or 'cpa' "
-                        "(interpretation: the predicted miss vector at closest approach)")
+    p.add_argument("--escape", choices=list(ESCAPES), default=DEFAULT_ESCAPE,
+                   help="r in eq. 19: 'position' (from the other UAV to this one) or 'cpa' (the predicted miss "
+                        f"vector at closest approach); default: {DEFAULT_ESCAPE}")
+    p.add_argument("--activation", choices=list(ACTIVATIONS), default=DEFAULT_ACTIVATION,
+                   help="an intruder counts at d <= r_th ('le', Algorithm 1) or d < r_th ('lt', Assumption 3); "
+                        f"default: {DEFAULT_ACTIVATION}")
+    p.add_argument("--budget", choices=list(BUDGETS), default=DEFAULT_BUDGET,
+                   help="Problem 1's cost: 'worst' (J_worst, J_th = (1+alpha) J*) or 'eq11' (with eq. 11's "
+                        f"current-distance term d0: J_th = J* + alpha (J* + d0)); default: {DEFAULT_BUDGET}")
 
 
 def add_subcommands(sub) -> None:
@@ -109,6 +127,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed of the suite")
     p.add_argument("--solver", choices=["exact", "sampling"], default="exact")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/evaluate"))
     p.set_defaults(func=_evaluate)
 

@@ -56,12 +56,13 @@ def episode_rows(res: RolloutResult, **extra) -> list[dict]:
 
 # ------------------------------------------------------------------------------ evaluate
 def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
-             solver: str = "exact", line_search: str = "exact", progress: bool = True) -> list[dict]:
+             solver: str = "exact", line_search: str = "exact", progress: bool = True, **tracker_kw) -> list[dict]:
     """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/Markdown and the
-    cost-versus-separation plot; return the summary rows."""
+    cost-versus-separation plot; return the summary rows. ``tracker_kw`` (e.g. ``centre``,
+    ``escape``, ``activation``, ``budget``) go to the tracker."""
     summaries, rows = [], []
     for a in alphas:
-        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0)
+        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
         res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
         summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
         rows += episode_rows(res, alpha=a)
@@ -89,7 +90,8 @@ def fine_separation(pos, vel, dt: float, per_step: int = 200):
 def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif: bool = True,
             every: int = 1, **tracker_kw) -> list[dict]:
     """Run Fig. 2 at each ``alpha``; trajectory plot, GIF and closest distance.
-    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``, ``activation``, ``budget``)
+    go to the tracker."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,7 +155,8 @@ def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th:
           workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True,
           **tracker_kw) -> dict:
     """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere.
-    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``, ``activation``, ``budget``)
+    go to the tracker."""
     from tqdm.auto import tqdm
 
     seeds = list(range(seed0, seed0 + runs))

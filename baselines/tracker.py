@@ -38,7 +38,20 @@ from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
 from uav_pursuit_env.observation import MASK, REL_POS, REL_VEL, SPEED, TARGET_POS, neighbor_slots, obs_dim
 
-from .avoidance import _check, centre_flag, cone_cosine, draw_taus, escape_flag, tracker_batch
+from .avoidance import (
+    DEFAULT_ACTIVATION,
+    DEFAULT_BUDGET,
+    DEFAULT_CENTRE,
+    DEFAULT_ESCAPE,
+    _check,
+    activation_flag,
+    budget_flag,
+    centre_flag,
+    cone_cosine,
+    draw_taus,
+    escape_flag,
+    tracker_batch,
+)
 from .solvers import SOLVERS, exact_body, sampling_body
 
 
@@ -55,15 +68,21 @@ class CollisionAvoidanceTracker:
     line_search: ``"exact"`` (default) or ``"sampling"`` (Algorithm 1, ``n_gamma`` samples).
     seed: seed of the generator used by the sampling variants.
     n_gamma: number of random ``gamma`` in Algorithm 1 (the paper does not give it).
-    centre: the centre of the control set in eq. 19: ``"centroid"`` (default, docs/paper-notes.md §3),
-        ``"origin"``, ``"velocity"`` or ``"box"`` (see :mod:`baselines.avoidance`).
+    centre: the centre of the control set in eq. 19: ``"centroid"``, ``"origin"``, ``"velocity"``
+        or ``"box"`` (see :mod:`baselines.avoidance`); default
+        :data:`~baselines.avoidance.DEFAULT_CENTRE` (docs/paper-notes.md §3.10).
     head_on_tol: head-on tie-break threshold on ``|r_lat| / |r|`` (both turn right).
     head_on_cone_deg: half-angle (degrees, in ``[0, 90)``) of the rules-of-the-air cone:
         an intruder ahead within this bearing of the nose and closing makes the UAV take
         its right as the escape direction. ``0`` (default, docs/paper-notes.md §3) = exact symmetry only.
-    escape: the vector ``r`` of eq. 19: ``"position"`` (default, docs/paper-notes.md §3: from the other
-        UAV to this one) or ``"cpa"`` (interpretation: the predicted miss vector at the
-        closest point of approach). See :mod:`baselines.avoidance`.
+    escape: the vector ``r`` of eq. 19: ``"position"`` (from the other UAV to this one) or
+        ``"cpa"`` (interpretation: the predicted miss vector at the closest point of
+        approach); default :data:`~baselines.avoidance.DEFAULT_ESCAPE`. See :mod:`baselines.avoidance`.
+    activation: when an intruder counts: ``"le"`` (``d <= r_th``, Algorithm 1, the default)
+        or ``"lt"`` (``d < r_th``, Assumption 3); docs/paper-notes.md §3.2.
+    budget: the cost of Problem 1: ``"worst"`` (default: ``J_worst`` of the two predicted
+        intervals, ``J_th = (1 + alpha) J*``) or ``"eq11"`` (with eq. 11's current-distance
+        term ``d0 = |z0 - y0|^2``: ``J_th = J* + alpha (J* + d0)``); docs/paper-notes.md §3.6.
     """
 
     def __init__(
@@ -75,15 +94,17 @@ class CollisionAvoidanceTracker:
         line_search: str = "exact",
         seed=None,
         n_gamma: int = 100,
-        centre: str = "centroid",
+        centre: str = DEFAULT_CENTRE,
         head_on_tol: float = 1e-6,
         head_on_cone_deg: float = 0.0,
-        escape: str = "position",
+        escape: str = DEFAULT_ESCAPE,
+        activation: str = DEFAULT_ACTIVATION,
+        budget: str = DEFAULT_BUDGET,
     ):
         self.config = cfg = config if config is not None else UAVPursuitConfig()
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        _check(line_search, centre, escape, float(head_on_cone_deg))
+        _check(line_search, centre, escape, float(head_on_cone_deg), activation, budget)
         if not (alpha >= 0.0 and np.isfinite(alpha)):
             raise ValueError(f"alpha must be finite and >= 0, got {alpha!r}")
         if not r_th >= 0.0:
@@ -94,6 +115,7 @@ class CollisionAvoidanceTracker:
         self.solver, self.line_search = solver, line_search
         self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, float(head_on_tol)
         self.head_on_cone_deg, self.escape = float(head_on_cone_deg), escape
+        self.activation, self.budget = activation, budget
         self.obs_dim = obs_dim(cfg)
         self.k = cfg.k
         self._lim = dyn.limits(cfg)
@@ -137,6 +159,7 @@ class CollisionAvoidanceTracker:
             s, d, nb, nbv, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
             float(cfg.w_max), self._lim, taus, centre_flag(self.centre), self.head_on_tol,
             cone_cosine(self.head_on_cone_deg), escape_flag(self.escape), out, u_avd, gamma, gamma_max, active,
+            activation_flag(self.activation), budget_flag(self.budget),
         )
         self.last = {"u_star": u_star, "u_avd": u_avd, "gamma": gamma,
                      "gamma_max": gamma_max, "active": active}

@@ -355,12 +355,64 @@ def test_nobody_within_r_th_gives_u_star():
     assert tr2.last["active"].all() and not np.allclose(a2, a)
 
 
+def test_activation_at_exactly_r_th_le_versus_lt():
+    """``activation="le"`` (Algorithm 1, ``d <= r_th``) counts an intruder at exactly
+    ``r_th``; ``"lt"`` (Assumption 3, ``d < r_th``) does not, but does just inside it."""
+    cfg = CFG
+    core, obs = _one_intruder_obs(cfg, 1000.0)  # exactly r_th (1000 / obs_pos_scale = 1 exactly)
+    le = CollisionAvoidanceTracker(cfg, alpha=0.5, r_th=1000.0, activation="le")
+    lt = CollisionAvoidanceTracker(cfg, alpha=0.5, r_th=1000.0, activation="lt")
+    a_le, a_lt = le.act_batch(obs), lt.act_batch(obs)
+    assert le.last["active"].all() and not lt.last["active"].any()
+    np.testing.assert_array_equal(a_lt, dyn.body_to_action(lt.last["u_star"], cfg).reshape(a_lt.shape))
+    assert not np.allclose(a_le, a_lt)
+    _, obs_in = _one_intruder_obs(cfg, 999.0)
+    lt.act_batch(obs_in)
+    assert lt.last["active"].all()
+    # the array API takes the option too
+    y, v = np.zeros(2), np.array([25.0, 0.0])
+    for act, expect in (("le", True), ("lt", False)):
+        _, active = avoidance_command(y, v, np.array([[0.0, 1000.0]]), cfg, r_th=1000.0, activation=act)
+        assert bool(active) is expect
+
+
+@SETTINGS
+@given(encounters())
+def test_eq11_budget_adds_the_current_distance_term(case):
+    """``budget="eq11"``: Problem 1 on eq. 11's cost ``d0 + J_worst`` with ``d0 = |z0 - y0|^2``.
+    Its budget ``J + d0 <= (1 + alpha)(J* + d0)`` holds, the returned gamma is the smallest
+    feasible one that meets it (a grid check), it never exceeds the ``"worst"`` budget's
+    gamma, and it equals the ``"worst"`` blend at ``alpha' = alpha (1 + d0 / J*)``."""
+    cfg, y, v, z, others, alpha, _ = case
+    us = worst_case_command(y, v, z, cfg)
+    ua, _ = avoidance_command(y, v, others, cfg, r_th=1e9)
+    u, gam, gmax = blend_command(y, v, z, us, ua, cfg, alpha=alpha, budget="eq11")
+    _, gam_w, _ = blend_command(y, v, z, us, ua, cfg, alpha=alpha, budget="worst")
+    d0 = ((z - y) ** 2).sum(-1)
+    j_star = J(us, y, v, z, cfg)
+    jth = (1 + alpha) * (j_star + d0) - d0
+    assert dyn.is_feasible(u, v, cfg.horizon_dt, cfg).all()
+    assert np.all(J(u, y, v, z, cfg) <= jth * (1 + 1e-12))
+    assert np.all(gam <= gam_w + 1e-9 * gmax)
+    g = np.linspace(0.0, 1.0, 20001)[:, None]
+    for i in range(y.shape[0]):
+        if gmax[i] == 0:
+            continue
+        cand = ua[i] + g * (us[i] - ua[i])
+        ok = dyn.is_feasible(cand, v[i], cfg.horizon_dt, cfg) & (J(cand, y[i], v[i], z[i], cfg) <= jth[i])
+        g_grid = g[np.argmax(ok), 0] * gmax[i]
+        assert g_grid - gmax[i] / 20000 - 1e-9 * gmax[i] <= gam[i] <= g_grid + 1e-9 * gmax[i]
+        alpha_i = alpha * (1.0 + d0[i] / j_star[i])
+        _, gam_i, _ = blend_command(y[i], v[i], z[i], us[i], ua[i], cfg, alpha=alpha_i, budget="worst")
+        assert abs(gam_i - gam[i]) <= 1e-9 * gmax[i]
+
+
 def test_alpha_zero_gives_u_star_exactly():
     cfg = UAVPursuitConfig(n_uavs=4, evader="random_heading")
     core = UAVPursuitCore(cfg, num_envs=8, seed=1)
     obs = core.reset()
     variants = [{}, {"head_on_cone_deg": 20.0}, {"escape": "cpa"}, {"centre": "box", "escape": "cpa"},
-                {"centre": "velocity", "head_on_cone_deg": 45.0}]
+                {"centre": "velocity", "head_on_cone_deg": 45.0}, {"budget": "eq11"}, {"activation": "lt"}]
     for ls in ("exact", "sampling"):
         for kw in variants:
             tr = CollisionAvoidanceTracker(cfg, alpha=0.0, line_search=ls, seed=0, **kw)
@@ -436,7 +488,8 @@ def test_act_skips_the_target_agent():
 
 def test_tracker_rejects_bad_arguments():
     for kw in ({"solver": "x"}, {"line_search": "x"}, {"centre": "x"}, {"alpha": -1.0}, {"r_th": -1.0},
-               {"escape": "x"}, {"head_on_cone_deg": -1.0}, {"head_on_cone_deg": 90.0}):
+               {"escape": "x"}, {"head_on_cone_deg": -1.0}, {"head_on_cone_deg": 90.0}, {"activation": "<"},
+               {"budget": "x"}):
         with pytest.raises(ValueError):
             CollisionAvoidanceTracker(CFG, **kw)
     with pytest.raises(ValueError):

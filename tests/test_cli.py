@@ -65,6 +65,15 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
     assert main(args) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert (cfg["centre"], cfg["escape"], cfg["head_on_cone_deg"]) == ("box", "cpa", 10.0)
+    assert (cfg["activation"], cfg["budget"]) == ("le", "worst")  # the defaults, recorded
+    # the strict activation test: the UAVs start exactly r_th apart, so nobody reacts at t = 0
+    lt, le = tmp_path / "lt", tmp_path / "le"
+    for folder, act in ((lt, "lt"), (le, "le")):
+        assert main(["head-on", "--no-gif", "--alpha", "0.02", "--centre", "box", "--escape", "cpa",
+                     "--activation", act, "--budget", "eq11", "--set", "max_cycles=30", "--out", str(folder)]) == 0
+    assert json.loads((lt / "config.json").read_text())["budget"] == "eq11"
+    d_lt, d_le = (json.loads((f / "head_on.json").read_text())[0]["closest_distance_m"] for f in (lt, le))
+    assert d_lt != d_le
     # the options change the head-on result (default: the UAVs almost meet at t = 14 s)
     base = tmp_path / "b"
     assert main(["head-on", "--no-gif", "--alpha", "0.02", "--set", "max_cycles=10", "--out", str(base)]) == 0
@@ -79,6 +88,8 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
         main(["head-on", "--head-on-cone", "95", "--out", str(tmp_path / "x")])
     with pytest.raises(SystemExit):
         main(["sweep", "--centre", "nope", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--budget", "nope", "--out", str(tmp_path / "x")])
 
 
 def test_sweep_runs_in_parallel_and_writes_figures(tmp_path):
