@@ -4,19 +4,28 @@ Everything runs in the UAV's body frame (x along its velocity, y to its left), w
 own position is 0 and its velocity ``(s, 0)``; the feasible set is the tracker's, for
 ``h = config.horizon_dt`` (see :mod:`baselines.solvers`).
 
-Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (docs/paper-notes.md §3)
-    * ``r`` is the **escape direction**, from the other UAV to this one;
-    * the centre of the control set is the **area centroid of the feasible set**
-      (64-point midpoint quadrature over the lateral range). Alternatives:
-      ``centre="origin"`` (zero acceleration), ``centre="velocity"`` (the common
-      centre ``-v/h`` of the two speed circles; it lies outside the set, so eq. 19 is
-      then evaluated literally on 129 samples per boundary piece, vertices included,
-      ties to the right) and ``centre="box"`` (*interpretation*: the paper calls eq. 5
-      the "control input constraints" and eqs. 6–7 "state constraints", so "the centre
-      of the control input space" is read as the middle of the eq. 5 acceleration box,
-      ``((ux_min + ux_max)/2, (uy_min + uy_max)/2)``, while the boundary points stay
-      those of the velocity-dependent feasible set; the box centre can lie outside that
-      set at high speed, so eq. 19 is evaluated literally as for ``"velocity"``);
+Default reading (docs/paper-notes.md §3.10)
+    ``centre="box"``, ``escape="cpa"``, ``activation="le"``, ``budget="worst"``
+    (:data:`DEFAULT_CENTRE` …): the reading that reproduces the paper's figures (Fig. 2's
+    head-on at about 200 m, measured 181.9 m at alpha = 0.02, and the Monte Carlo claim of
+    Figs. 4–5). The *literal reading* of eq. 19, ``centre="centroid"``, ``escape="position"``
+    (:data:`LITERAL_READING`, the default before issue 7), passes within 0.4 m in the head-on.
+
+Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (docs/paper-notes.md §3.3)
+    * ``r`` (option ``escape``) is the **predicted miss vector at the closest point of
+      approach** (``"cpa"``, default) or the **escape direction** from the other UAV to
+      this one (``"position"``, the literal reading); see *Escape vector* below;
+    * the centre of the control set (option ``centre``) is the **middle of the eq. 5
+      acceleration box** (``"box"``, default; *interpretation*: the paper calls eq. 5 the
+      "control input constraints" and eqs. 6–7 "state constraints", so "the centre of the
+      control input space" is read as ``((ux_min + ux_max)/2, (uy_min + uy_max)/2)``, while
+      the boundary points stay those of the velocity-dependent feasible set; the box
+      centre can lie outside that set at high speed, so eq. 19 is evaluated literally on
+      129 samples per boundary piece, vertices included, ties to the right).
+      Alternatives: ``"centroid"`` (the area centroid of the feasible set, 64-point
+      midpoint quadrature over the lateral range; the literal reading), ``"origin"``
+      (zero acceleration) and ``"velocity"`` (the common centre ``-v/h`` of the two speed
+      circles; outside the set, so evaluated literally as for ``"box"``);
     * ``u_avd`` is the **boundary point itself** with the largest score
       ``s_p = r . u_p / (|r| |u_p|)``, ``u_p`` = boundary point − centre. The score is 1
       exactly on the ray from the centre along ``r``, so for a centre inside the set the
@@ -37,8 +46,8 @@ Avoidance command ``u_avd`` (eq. 19, Assumption 2) — interpretations (docs/pap
       rules-of-the-air choice to near-head-on encounters (in the paper's Fig. 2 geometry
       the exact tie-break fires only at the first step, after which ``r`` points almost
       straight back and ``u_avd`` is mere braking).
-    * **Escape vector** (option ``escape``): ``"position"`` (default, docs/paper-notes.md §3) is ``r``
-      above. ``"cpa"`` (*interpretation*, not in the paper): ``r`` is the predicted miss vector
+    * **Escape vector** (option ``escape``): ``"position"`` is ``r`` from the other UAV to
+      this one. ``"cpa"`` (default; *interpretation*, not in the paper): ``r`` is the predicted miss vector
       at the closest point of approach, ``-(nb + t_cpa nbv)`` with ``t_cpa =
       max(0, -nb . nbv / |nbv|^2)`` (other minus own, straight-line relative motion) —
       the direction that increases the miss distance; it equals the position escape
@@ -102,8 +111,8 @@ ACTIVATION_LE, ACTIVATION_LT = (ACTIVATIONS.index(a) for a in ACTIVATIONS)
 BUDGET_WORST, BUDGET_EQ11 = (BUDGETS.index(b) for b in BUDGETS)
 
 #: The default reading (docs/paper-notes.md §3.10): the one that reproduces the paper's figures.
-DEFAULT_CENTRE = "centroid"
-DEFAULT_ESCAPE = "position"
+DEFAULT_CENTRE = "box"
+DEFAULT_ESCAPE = "cpa"
 DEFAULT_ACTIVATION = "le"
 DEFAULT_BUDGET = "worst"
 #: The literal reading of eq. 19 (the defaults before issue 7): ``centre="centroid"``, ``escape="position"``.

@@ -4,7 +4,10 @@ In one run, on one core (numba kernels are single-threaded):
 
 * ``exact``: ``worst_case_command(..., solver="exact")`` on ``--n-states`` (4096) states;
 * ``act_batch``: the full ``CollisionAvoidanceTracker.act_batch`` (decode, exact ``u*``,
-  ``u_avd``, exact line search, action mapping) on the same number of observations;
+  ``u_avd``, exact line search, action mapping) on the same number of observations, with
+  the default reading (``centre="box"``: eq. 19 evaluated on boundary samples);
+* ``act_batch_literal``: the same with the literal reading (``centre="centroid",
+  escape="position"``: eq. 19 by exact ray casting), docs/paper-notes.md §3.3;
 * ``sampling``: ``worst_case_command(..., solver="sampling")`` ([11]'s procedure,
   vectorised over states) on ``--n-sampling`` states, as the reference;
 * ``sampling_1``: the sampling solver called one state at a time (as [11]'s code runs).
@@ -35,6 +38,7 @@ if __package__ in (None, ""):  # run as a script from a checkout: the repo root 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import CollisionAvoidanceTracker, brute_force_command, worst_case_command  # noqa: E402
+from baselines.avoidance import LITERAL_READING  # noqa: E402
 from benchmarks.common import machine, write_result  # noqa: E402
 from uav_pursuit_env.config import UAVPursuitConfig  # noqa: E402
 from uav_pursuit_env.core import UAVPursuitCore  # noqa: E402
@@ -90,11 +94,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     cfg = UAVPursuitConfig(n_uavs=5, evader="random_heading")
     obs, y, v, z = closed_loop_states(cfg, args.n_states, args.seed)
     tracker = CollisionAvoidanceTracker(cfg)
+    literal = CollisionAvoidanceTracker(cfg, **LITERAL_READING)
     ns, n1 = min(args.n_sampling, args.n_states), min(args.n_single, args.n_states)
     rng = np.random.default_rng(args.seed)
 
     t_exact = timed(lambda: worst_case_command(y, v, z, cfg), args.repeats)
     t_act = timed(lambda: tracker.act_batch(obs), args.repeats)
+    t_lit = timed(lambda: literal.act_batch(obs), args.repeats)
     t_samp = timed(lambda: worst_case_command(y[:ns], v[:ns], z[:ns], cfg, solver="sampling", rng=rng),
                    args.repeats)
 
@@ -109,6 +115,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     rate = {
         "exact": args.n_states / t_exact,
         "act_batch": args.n_states / t_act,
+        "act_batch_literal": args.n_states / t_lit,
         "sampling": ns / t_samp,
         "sampling_1": n1 / t_single,
     }
@@ -121,10 +128,12 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     }
     result = {
         "decisions_per_s": rate,
-        "states": {"exact": args.n_states, "act_batch": args.n_states, "sampling": ns, "sampling_1": n1},
+        "states": {"exact": args.n_states, "act_batch": args.n_states, "act_batch_literal": args.n_states,
+                   "sampling": ns, "sampling_1": n1},
         "ratio_exact_over_sampling": rate["exact"] / rate["sampling"],
         "ratio_exact_over_sampling_1": rate["exact"] / rate["sampling_1"],
         "ratio_act_batch_over_sampling": rate["act_batch"] / rate["sampling"],
+        "ratio_act_batch_literal_over_default": rate["act_batch_literal"] / rate["act_batch"],
         "avoidance_active_fraction": active,
         "gap_vs_brute_force": gaps,
         "gap_states": ng,
@@ -139,7 +148,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         print(f"{k:<12} {result['states'][k]:>7} {r:>14,.0f} {1e6 / r:>12.2f}")
     print(f"exact / sampling (vectorised): {result['ratio_exact_over_sampling']:.0f}x; "
           f"exact / sampling one-at-a-time: {result['ratio_exact_over_sampling_1']:.0f}x; "
-          f"act_batch / sampling: {result['ratio_act_batch_over_sampling']:.0f}x")
+          f"act_batch / sampling: {result['ratio_act_batch_over_sampling']:.0f}x; "
+          f"act_batch literal / default reading: {result['ratio_act_batch_literal_over_default']:.1f}x")
     print(f"avoidance active in {100 * active:.0f}% of the act_batch decisions")
     for k, g in gaps.items():
         print(f"gap vs brute force ({ng} states), {k:<8}: median {g['median']:.2e}, worst {g['worst']:.2e}")

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from baselines import CollisionAvoidanceTracker, brute_force_command, worst_case_command
-from baselines.avoidance import avoidance_command, blend_command
+from baselines.avoidance import LITERAL_READING, avoidance_command, blend_command
 from baselines.solvers import SAMPLING_REL_GAP
 from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.config import UAVPursuitConfig
@@ -162,22 +162,24 @@ def _near_head_on(bearing_deg, dist=800.0):
 
 @pytest.mark.parametrize("bearing", [-5.0, -1.0, 1.0, 5.0])
 def test_head_on_cone_turns_right_and_is_off_by_default(bearing):
-    """Intruder a few degrees off the nose, closing: by default (the literal reading, docs/paper-notes.md §3) the escape
-    direction is almost straight back, so u_avd barely turns (and turns LEFT for an
-    intruder on the right); with a 10-degree cone it turns right at the lateral limit."""
+    """Intruder a few degrees off the nose, closing: under the literal reading
+    (docs/paper-notes.md §3.3) the escape direction is almost straight back, so u_avd
+    barely turns (and turns LEFT for an intruder on the right); with a 10-degree cone it
+    turns right at the lateral limit."""
     y, v, others, ov = _near_head_on(bearing)
     lat_lo, _ = dyn.lateral_limits(25.0, CFG.horizon_dt, CFG)
-    base, _ = avoidance_command(y, v, others, CFG, others_vel=ov)
+    base, _ = avoidance_command(y, v, others, CFG, others_vel=ov, **LITERAL_READING)
     np.testing.assert_array_equal(base, avoidance_command(y, v, others, CFG, others_vel=ov,
-                                                          head_on_cone_deg=0.0)[0])
+                                                          head_on_cone_deg=0.0, **LITERAL_READING)[0])
     assert abs(dyn.to_body(base, v)[1]) < 0.5 and np.sign(dyn.to_body(base, v)[1]) == -np.sign(bearing)
-    cone, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=10.0)
+    cone, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=10.0, **LITERAL_READING)
     np.testing.assert_allclose(dyn.to_body(cone, v)[1], lat_lo, atol=1e-9)
     assert dyn.is_feasible(cone, v, CFG.horizon_dt, CFG)
-    # outside the cone, or receding (the intruder ahead flies away): back to the default
-    far, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=0.5)
+    # outside the cone, or receding (the intruder ahead flies away): back to no cone
+    far, _ = avoidance_command(y, v, others, CFG, others_vel=ov, head_on_cone_deg=0.5, **LITERAL_READING)
     np.testing.assert_array_equal(far, base)
-    away, _ = avoidance_command(y, v, others, CFG, others_vel=-ov + 2 * v, head_on_cone_deg=10.0)
+    away, _ = avoidance_command(y, v, others, CFG, others_vel=-ov + 2 * v, head_on_cone_deg=10.0,
+                                **LITERAL_READING)
     np.testing.assert_array_equal(away, base)
     assert CollisionAvoidanceTracker(CFG).head_on_cone_deg == 0.0
 
@@ -190,12 +192,12 @@ def test_head_on_cone_both_uavs_turn_right_in_closed_loop():
     state = {"uav_pos": np.array([[-450.0, 2.0], [450.0, 0.0]]),
              "uav_vel": np.array([[25.0, 0.0], [-25.0, 0.0]]), "target_pos": np.zeros(2)}
     obs = core.reset(state=state)
-    tr = CollisionAvoidanceTracker(cfg, alpha=0.02, head_on_cone_deg=10.0)
+    tr = CollisionAvoidanceTracker(cfg, alpha=0.02, head_on_cone_deg=10.0, **LITERAL_READING)
     ub = tr.command_body(*tr.decode(obs))
     assert np.all(tr.last["u_avd"][:, 1] < -1.0) and np.all(ub[:, 1] < 0.0)
-    tr0 = CollisionAvoidanceTracker(cfg, alpha=0.02)
+    tr0 = CollisionAvoidanceTracker(cfg, alpha=0.02, **LITERAL_READING)
     tr0.command_body(*tr0.decode(obs))
-    assert np.all(np.abs(tr0.last["u_avd"][:, 1]) < 0.1)  # default: almost pure braking
+    assert np.all(np.abs(tr0.last["u_avd"][:, 1]) < 0.1)  # no cone: almost pure braking
 
 
 def test_cpa_escape_pushes_away_from_predicted_miss():
@@ -206,7 +208,7 @@ def test_cpa_escape_pushes_away_from_predicted_miss():
     y, v = np.zeros(2), np.array([25.0, 0.0])
     others = np.array([[600.0, 30.0]])
     ov = np.array([[-25.0, -5.0]])  # crosses to our right before the closest approach
-    pos, _ = avoidance_command(y, v, others, CFG, others_vel=ov)
+    pos, _ = avoidance_command(y, v, others, CFG, others_vel=ov, escape="position")
     cpa, _ = avoidance_command(y, v, others, CFG, others_vel=ov, escape="cpa")
     assert dyn.to_body(pos, v)[1] < 0 and dyn.to_body(cpa, v)[1] > 0
     assert dyn.is_feasible(cpa, v, CFG.horizon_dt, CFG)
@@ -497,6 +499,25 @@ def test_tracker_rejects_bad_arguments():
 
 
 # ----------------------------------------------------------------------------- closed loop
+def test_default_reading_reproduces_fig2_head_on():
+    """Fig. 2 (paper: closest distance about 200 m at alpha = 0.02). The default reading
+    (box centre + CPA escape, d <= r_th, the worst-case budget) keeps 181.9 m; the literal
+    reading (centroid + position) passes within 0.4 m; the two other ambiguities move the
+    default's figure to 123.6 m (d < r_th) and 253.8 m (eq. 11's budget); docs/paper-notes.md §3.10."""
+    from uav_pursuit_env.rollout import rollout
+
+    cfg = UAVPursuitConfig(scenario="head_on", evader="stationary_then_dash")
+    assert (CollisionAvoidanceTracker(cfg).centre, CollisionAvoidanceTracker(cfg).escape) == ("box", "cpa")
+
+    def closest(**kw):
+        return float(rollout(cfg, CollisionAvoidanceTracker(cfg, alpha=0.02, **kw).act_batch, [0]).min_separation[0])
+
+    assert closest() == pytest.approx(181.9, abs=0.05)
+    assert closest(**LITERAL_READING) == pytest.approx(0.4, abs=0.05)
+    assert closest(activation="lt") == pytest.approx(123.6, abs=0.05)
+    assert closest(budget="eq11") == pytest.approx(253.8, abs=0.05)
+
+
 def test_monte_carlo_alpha_increases_mean_min_separation():
     """[11]'s Monte Carlo, 2 UAVs (positions ±100 m, random headings, 25 m/s, target ±200 m,
     fresh random target heading every step), 64 seeded runs of the default episode: the

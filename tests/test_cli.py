@@ -52,6 +52,8 @@ def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
     assert [r["alpha"] for r in rows] == [0.0, 0.02]
     # with alpha = 0 the symmetric UAVs fly through each other (0 m); the metric is exact
     assert rows[0]["closest_distance_m"] < 1.0 and rows[0]["collisions"] > 0
+    # the default reading keeps them about 182 m apart at alpha = 0.02 (closest at t = 13 s)
+    assert 150.0 < rows[1]["closest_distance_m"] < 250.0 and rows[1]["collisions"] == 0
     assert all(0 <= r["time_of_closest_s"] <= 16 for r in rows)
     assert (out / "head_on.png").exists() and (out / "head_on_alpha0.02.gif").exists()
     cfg = json.loads((out / "config.json").read_text())["env"]
@@ -74,9 +76,10 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
     assert json.loads((lt / "config.json").read_text())["budget"] == "eq11"
     d_lt, d_le = (json.loads((f / "head_on.json").read_text())[0]["closest_distance_m"] for f in (lt, le))
     assert d_lt != d_le
-    # the options change the head-on result (default: the UAVs almost meet at t = 14 s)
+    # the options change the head-on result (literal reading: the UAVs almost meet at t = 14 s)
     base = tmp_path / "b"
-    assert main(["head-on", "--no-gif", "--alpha", "0.02", "--set", "max_cycles=10", "--out", str(base)]) == 0
+    assert main(["head-on", "--no-gif", "--alpha", "0.02", "--centre", "centroid", "--escape", "position",
+                 "--set", "max_cycles=10", "--out", str(base)]) == 0
     got = json.loads((out / "head_on.json").read_text())[0]["closest_distance_m"]
     ref = json.loads((base / "head_on.json").read_text())[0]["closest_distance_m"]
     assert got > ref + 50

@@ -85,6 +85,8 @@ class Entry:
 
 
 def add_compare_args(p: argparse.ArgumentParser) -> None:
+    from baselines.commands import add_avoidance_args
+
     p.add_argument("--suite", default="random_2uav", help="suite name in training/suites or a JSON path")
     p.add_argument("--alphas", type=float_list(minimum=0.0, allow_empty=True), default=[0.0, 0.01, 0.02, 0.05],
                    help="tracker alphas, comma-separated ('' for none; default 0,0.01,0.02,0.05)")
@@ -104,13 +106,21 @@ def add_compare_args(p: argparse.ArgumentParser) -> None:
         help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav",
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    add_avoidance_args(p)
     add_env_args(p)
 
 
-def _tracker(cfg, alpha: float, r_th: float):
+def _tracker(cfg, alpha: float, r_th: float, **tracker_kw):
     from baselines import CollisionAvoidanceTracker
 
-    return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th).act_batch
+    return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th, **tracker_kw).act_batch
+
+
+def tracker_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The tracker's reading options (``--centre``, ``--escape``, ``--activation``,
+    ``--budget``, ``--head-on-cone``) as constructor keywords."""
+    return {"centre": args.centre, "escape": args.escape, "activation": args.activation, "budget": args.budget,
+            "head_on_cone_deg": args.head_on_cone}
 
 
 def _safe(name: str) -> str:
@@ -128,14 +138,19 @@ def compare_suite(
     gif_every: int = 2,
     episodes: int | None = None,
     progress: bool = True,
+    tracker_kw: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every policy on the suite; write the table, plot and GIFs; return the rows."""
+    """Run every policy on the suite; write the table, plot and GIFs; return the rows.
+    ``tracker_kw`` (``centre``, ``escape``, ``activation``, ``budget``, ``head_on_cone_deg``)
+    go to the tracker (default: its default reading)."""
     from uav_pursuit_env.rollout import episode_frames, rollout
 
     from .policy import LearnedPolicy
 
     seeds = list(suite["seeds"])[: episodes or None]
-    entries: list[Entry] = [Entry(tracker_label(a), "tracker", a, _tracker(cfg, a, r_th)) for a in alphas]
+    tracker_kw = dict(tracker_kw or {})
+    entries: list[Entry] = [Entry(tracker_label(a), "tracker", a, _tracker(cfg, a, r_th, **tracker_kw))
+                            for a in alphas]
     skipped = []
     for m in models:
         lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
@@ -155,6 +170,7 @@ def compare_suite(
         seeds=seeds,
         alphas=list(alphas),
         r_th=r_th,
+        tracker=tracker_kw,
         models=[e.source for e in entries if e.kind == "learned"],
         skipped=skipped,
     )
@@ -286,6 +302,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             gif=not args.no_gif,
             gif_every=args.gif_every,
             episodes=args.episodes,
+            tracker_kw=tracker_options(args),
         )
         n = min(len(suite["seeds"]), args.episodes or len(suite["seeds"]))
         print(f"\n({suite['name']}: {n} episodes in {time.perf_counter() - t0:.1f} s)\n")
