@@ -86,12 +86,23 @@ CORE_CASES = {
     "core_agent_ring": {"n_uavs": 2, "scenario": "ring", "evader": "agent"},
 }
 
+LITERAL = {"centre": "centroid", "escape": "position"}  # the literal reading (the default before issue 7)
+
 TRACKER_CASES = {
     "tracker_n2_worst": ({"n_uavs": 2, "max_cycles": 50}, 0.02, {}),
     "tracker_n5_random_heading": ({"n_uavs": 5, "evader": "random_heading", "max_cycles": 50}, 0.02, {}),
     "tracker_head_on_box_cpa": ({"scenario": "head_on", "evader": "stationary_then_dash"}, 0.02,
                                 {"centre": "box", "escape": "cpa"}),
     "tracker_sampling": ({"n_uavs": 3, "max_cycles": 20}, 0.05, {"solver": "sampling", "line_search": "sampling"}),
+    # the literal reading, pinned to the digests the default had before it changed
+    "tracker_n2_worst_literal": ({"n_uavs": 2, "max_cycles": 50}, 0.02, LITERAL),
+    "tracker_n5_random_heading_literal": ({"n_uavs": 5, "evader": "random_heading", "max_cycles": 50}, 0.02,
+                                          LITERAL),
+    "tracker_sampling_literal": ({"n_uavs": 3, "max_cycles": 20}, 0.05,
+                                 {"solver": "sampling", "line_search": "sampling", **LITERAL}),
+    # the paper's two ambiguities (docs/paper-notes.md §3.2, §3.6)
+    "tracker_head_on_lt_eq11": ({"scenario": "head_on", "evader": "stationary_then_dash"}, 0.02,
+                                {"activation": "lt", "budget": "eq11"}),
 }
 
 PINNED = {
@@ -104,10 +115,14 @@ PINNED = {
     "core_worst_n4": "79444d0ea6f46a03",
     "core_random_heading_n3": "d0e5eb1654783511",
     "core_agent_ring": "d648cd33a3cb3966",
-    "tracker_n2_worst": "e6ef7585ebbbcffa",
-    "tracker_n5_random_heading": "efce4639108a40bc",
+    "tracker_n2_worst": "413e24744f3595db",
+    "tracker_n5_random_heading": "9acef3fe551bc499",
     "tracker_head_on_box_cpa": "c20026fff47d78b9",
-    "tracker_sampling": "e23ec92b36920c41",
+    "tracker_sampling": "dd48bf50043549a9",
+    "tracker_n2_worst_literal": "e6ef7585ebbbcffa",
+    "tracker_n5_random_heading_literal": "efce4639108a40bc",
+    "tracker_sampling_literal": "e23ec92b36920c41",
+    "tracker_head_on_lt_eq11": "d82637db934337e7",
 }
 
 
