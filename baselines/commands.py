@@ -13,17 +13,15 @@ HEAD_ON_DEFAULTS = {"evader": "stationary_then_dash"}
 
 
 def _evaluate(args, argv) -> int:
-    from uav_pursuit_env.results import markdown_table
-
     from .experiments import evaluate
 
     cfg = env_config_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
                       line_search=args.line_search, seeds=[seeds[0], seeds[-1]], **_avoidance_kw(args))
-    rows = evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search,
-                    **_avoidance_kw(args))
-    print(markdown_table(rows))
+    evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search,
+             certify=not args.no_certify, **_avoidance_kw(args))
+    print((out / "summary.md").read_text())
     print(f"wrote {out}/summary.md, summary.csv, summary.json, episodes.csv, cost_vs_separation.png")
     return 0
 
@@ -127,6 +125,8 @@ def add_subcommands(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed of the suite")
     p.add_argument("--solver", choices=["exact", "sampling"], default="exact")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact")
+    p.add_argument("--no-certify", action="store_true",
+                   help="skip the avoidability certificates (collisions are then not split by certificate)")
     add_avoidance_args(p)
     p.add_argument("--out", type=Path, default=Path("results/evaluate"))
     p.set_defaults(func=_evaluate)

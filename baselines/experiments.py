@@ -20,18 +20,23 @@ import numpy as np
 from uav_pursuit_env import UAVPursuitConfig
 from uav_pursuit_env.results import (
     COST_UNIT,
-    TABLE_NOTE,
+    SUMMARY_FIELDS,
+    add_statistics,
+    certificate_class,
     cost_in_unit,
-    markdown_table,
     plot_cost_vs_separation,
+    summary_markdown,
     tracker_label,
     write_csv,
+    write_json,
 )
 from uav_pursuit_env.rollout import RolloutResult, episode_frames, rollout
 
 from .tracker import CollisionAvoidanceTracker
 
 PAPER_ALPHAS = tuple(np.round(np.arange(0.0, 0.0951, 0.005), 3))
+#: The reference of every paired comparison: the tracker at the paper's alpha.
+REF_ALPHA = 0.02
 
 
 def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
@@ -56,21 +61,43 @@ def episode_rows(res: RolloutResult, **extra) -> list[dict]:
 
 # ------------------------------------------------------------------------------ evaluate
 def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
-             solver: str = "exact", line_search: str = "exact", progress: bool = True, **tracker_kw) -> list[dict]:
+             solver: str = "exact", line_search: str = "exact", progress: bool = True, certify: bool = True,
+             **tracker_kw) -> list[dict]:
     """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/Markdown and the
     cost-versus-separation plot; return the summary rows. ``tracker_kw`` (e.g. ``centre``,
-    ``escape``, ``activation``, ``budget``) go to the tracker."""
-    summaries, rows = [], []
+    ``escape``, ``activation``, ``budget``) go to the tracker.
+
+    Every row has the 95 % bootstrap intervals of the mean cost and mean minimum separation
+    and, if ``alpha = 0.02`` is among ``alphas``, the paired cost ratio and separation
+    difference against it (:func:`uav_pursuit_env.results.add_statistics`). With ``certify``,
+    each episode's avoidability certificate (:mod:`uav_pursuit_env.safety`, computed once and
+    cached in ``out/certificates.json``) splits the episodes with a collision into certified
+    avoidable and not certified."""
+    from uav_pursuit_env.safety import certificates_for_episodes
+
+    classes, notes = None, []
+    if certify:
+        certs, where = certificates_for_episodes(cfg, seeds, cache=out / "certificates.json")
+        classes = [certificate_class(c) for c in certs]
+        notes.append(f"Certificates: {where}.")
+    summaries, results, rows = [], [], []
     for a in alphas:
         pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
         res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
         summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
-        rows += episode_rows(res, alpha=a)
+        results.append(res)
+        ep = episode_rows(res, alpha=a)
+        if classes is not None:
+            for r, c in zip(ep, classes):
+                r["certificate"] = c
+        rows += ep
+    ref = tracker_label(REF_ALPHA)
+    add_statistics(summaries, results, ref, classes)
     write_csv(out / "episodes.csv", rows)
-    write_csv(out / "summary.csv", summaries)
-    (out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    write_csv(out / "summary.csv", summaries, SUMMARY_FIELDS)
+    write_json(out / "summary.json", [{k: r.get(k) for k in SUMMARY_FIELDS} for r in summaries])
     title = f"the tracker on {len(seeds)} episodes"
-    (out / "summary.md").write_text(f"# {title}\n\n{TABLE_NOTE}\n\n{markdown_table(summaries)}\n")
+    (out / "summary.md").write_text(summary_markdown(title, summaries, ref, classes, notes))
     plot_cost_vs_separation(summaries, out / "cost_vs_separation.png", title)
     return summaries
 

@@ -38,11 +38,26 @@ def test_evaluate_prints_table_and_writes_results(tmp_path, capsys):
     rows = json.loads((out / "summary.json").read_text())
     assert [r["alpha"] for r in rows] == [0.0, 0.02] and rows[0]["episodes"] == 3
     assert (out / "episodes.csv").read_text().count("\n") == 7
-    # the shared table (uav_pursuit_env.results): costs in km²·s, the unit in the header
+    assert "certificate" in (out / "episodes.csv").read_text().splitlines()[0]
+    # the shared table (uav_pursuit_env.results): costs in km²·s, the unit in the header, mean [lo, hi]
     md = (out / "summary.md").read_text()
-    cost = rows[1]["tracking_cost_mean"] / 1e6
-    assert "| tracking cost mean ± std [km²·s] |" in md and f"| tracker a=0.02 | {cost:.2f} ± " in md
+    r = rows[1]
+    cell = (f"| tracker a=0.02 | {r['tracking_cost_mean'] / 1e6:.2f} [{r['tracking_cost_mean_lo'] / 1e6:.2f}, "
+            f"{r['tracking_cost_mean_hi'] / 1e6:.2f}] |")
+    assert "| tracking cost [km²·s], mean [95 % CI] |" in md and cell in md
+    # the paired comparison against the tracker at alpha = 0.02 and the collision split by certificate
+    a0 = rows[0]
+    assert a0["cost_vs_ref_lo"] <= a0["cost_vs_ref"] <= a0["cost_vs_ref_hi"] and a0["meets_bar"] in (True, False)
+    assert a0["collision_episodes_avoidable"] + a0["collision_episodes_not_certified"] == a0["episodes_with_collision"]
+    assert "Avoidability certificates: " in md and (out / "certificates.json").exists()
     assert (out / "cost_vs_separation.png").exists()
+    # --no-certify: no certificates, no split, no bar verdict
+    out2 = tmp_path / "e2"
+    assert main(["evaluate", "--episodes", "2", "--alpha", "0.02", "--no-certify", "--centre", "centroid",
+                 "--set", "max_cycles=3", "--out", str(out2)]) == 0
+    row = json.loads((out2 / "summary.json").read_text())[0]
+    assert row["collision_episodes_avoidable"] is None and not (out2 / "certificates.json").exists()
+    assert json.loads((out2 / "config.json").read_text())["centre"] == "centroid"
 
 
 def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):

@@ -420,3 +420,32 @@ def test_bundled_suite_certificates_are_current():
         for c in certify_suite(cfg, check):
             assert stored[c.seed]["avoidable"] == c.avoidable
             assert stored[c.seed]["min_separation"] == pytest.approx(c.min_separation, rel=1e-12)
+
+
+def test_certificates_for_episodes_reads_stored_never_writes_it_and_caches_the_rest(tmp_path, monkeypatch):
+    import uav_pursuit_env.safety as S
+
+    cfg = UAVPursuitConfig(n_uavs=3)
+    seeds = [3, 4, 5]
+    stored = certificates_path(tmp_path / "suite.json")
+    certificates_for_suite(cfg, seeds, cache=stored, suite="suite")
+    before = stored.read_text()
+    cache = tmp_path / "out" / "certificates.json"
+    cache.parent.mkdir()
+    got, where = S.certificates_for_episodes(cfg, seeds[::-1], stored=stored, cache=cache)
+    assert "stored with the suite" in where and not cache.exists()
+    assert [c["seed"] for c in got] == seeds[::-1]  # in the order asked
+    # a config the stored file does not cover: computed once, cached beside the run, the stored file untouched
+    other = cfg.replace(collision_distance=30.0)
+    got2, where2 = S.certificates_for_episodes(other, seeds, stored=stored, cache=cache)
+    assert where2.startswith("computed") and cache.exists() and stored.read_text() == before
+    assert [c["collision_distance"] for c in got2] == [30.0] * 3
+
+    def boom(*a, **k):
+        raise AssertionError("recomputed")
+
+    monkeypatch.setattr(S, "certify_suite", boom)
+    got3, where3 = S.certificates_for_episodes(other, seeds, stored=stored, cache=cache)
+    assert where3.startswith("cached") and got3 == got2
+    with pytest.raises(AssertionError, match="recomputed"):  # no cache, nothing stored: computed
+        S.certificates_for_episodes(other, [7])

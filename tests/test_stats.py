@@ -147,3 +147,100 @@ def test_interval_dataclass():
     assert iv.width == 1.0 and iv.contains(1.5) and not iv.contains(1.6)
     assert iv.to_dict() == {"estimate": 1.0, "lo": 0.5, "hi": 1.5, "level": 0.95, "n": 10, "method": "bca",
                             "n_boot": 100}
+
+
+# ------------------------------------------------------------------------------------------
+# the result tables' statistics (uav_pursuit_env.results)
+# ------------------------------------------------------------------------------------------
+class _Res:
+    def __init__(self, cost, sep, coll):
+        self.tracking_cost, self.min_separation, self.collisions = (np.asarray(x) for x in (cost, sep, coll))
+
+
+def _rows_and_results(n=40, seed=3):
+    rng = np.random.default_rng(seed)
+    base_cost = rng.uniform(1e8, 3e8, n)
+    base_sep = rng.uniform(20.0, 120.0, n)
+    classes = ["avoidable"] * (n - 4) + ["start", "proven", "proven", "undecided"]
+    coll_ref = np.zeros(n, int)
+    coll_ref[[0, 1, n - 4, n - 1]] = 3  # two certified-avoidable, one start, one undecided
+    good_coll = np.zeros(n, int)
+    good_coll[[n - 4, n - 3]] = 1  # collisions only where no certificate exists
+    bad_coll = good_coll.copy()
+    bad_coll[5] = 1  # one collision in a certified-avoidable episode
+    res = {
+        "tracker a=0.02": _Res(base_cost, base_sep, coll_ref),
+        "good": _Res(0.5 * base_cost * rng.uniform(0.9, 1.1, n), base_sep + 5 + rng.normal(0, 1, n), good_coll),
+        "collides": _Res(0.5 * base_cost, base_sep + 5, bad_coll),
+        "costly": _Res(1.5 * base_cost, base_sep + 5, good_coll),
+    }
+    rows = [{"policy": k, "kind": "learned", "alpha": None} for k in res]
+    return rows, list(res.values()), classes
+
+
+def test_add_statistics_intervals_paired_comparison_collision_split_and_bar():
+    from uav_pursuit_env.results import add_statistics
+
+    rows, results, classes = _rows_and_results()
+    add_statistics(rows, results, "tracker a=0.02", classes)
+    ref, good, collides, costly = rows
+    for r, res in zip(rows, results):  # the intervals are the stats module's, field by field
+        iv = bootstrap_mean(res.tracking_cost)
+        assert (r["tracking_cost_mean"], r["tracking_cost_mean_lo"], r["tracking_cost_mean_hi"]) == tuple(iv)
+        iv = bootstrap_mean(res.min_separation)
+        assert (r["min_separation_mean"], r["min_separation_mean_lo"], r["min_separation_mean_hi"]) == tuple(iv)
+        hit = res.collisions > 0
+        assert r["collision_episodes_avoidable"] + r["collision_episodes_not_certified"] == hit.sum()
+    assert tuple(paired_ratio(results[1].tracking_cost, results[0].tracking_cost)) == (
+        good["cost_vs_ref"], good["cost_vs_ref_lo"], good["cost_vs_ref_hi"])
+    assert tuple(paired_difference(results[1].min_separation, results[0].min_separation)) == (
+        good["separation_vs_ref"], good["separation_vs_ref_lo"], good["separation_vs_ref_hi"])
+    assert (ref["collision_episodes_avoidable"], ref["collision_episodes_start"], ref["collision_episodes_proven"],
+            ref["collision_episodes_undecided"]) == (2, 1, 0, 1)
+    assert (good["collision_episodes_avoidable"], good["collision_episodes_start"],
+            good["collision_episodes_proven"]) == (0, 1, 1)
+    assert good["cost_vs_ref_hi"] < 1 and good["separation_vs_ref_lo"] > 0
+    assert good["meets_bar"] is True
+    assert collides["meets_bar"] is False and collides["collision_episodes_avoidable"] == 1
+    assert costly["meets_bar"] is False and costly["cost_vs_ref_lo"] > 1
+    assert ref["meets_bar"] is None and ref["cost_vs_ref"] == 1.0 and ref["cost_vs_ref_lo"] is None
+
+
+def test_bar_needs_a_reference_certificates_and_an_interval():
+    from uav_pursuit_env.results import add_statistics, meets_bar
+
+    rows, results, classes = _rows_and_results()
+    add_statistics(rows, results, "no such reference", classes)
+    assert all(r["meets_bar"] is None and r["cost_vs_ref"] is None for r in rows)
+    rows, results, _ = _rows_and_results()
+    add_statistics(rows, results, "tracker a=0.02", None)  # no certificates: no split, no verdict
+    assert "collision_episodes_avoidable" not in rows[1] and rows[1]["meets_bar"] is None
+    one = [_Res(r.tracking_cost[:1], r.min_separation[:1], r.collisions[:1]) for r in results]
+    rows, _, classes = _rows_and_results()
+    add_statistics(rows, one, "tracker a=0.02", classes[:1])  # one episode: no interval, no verdict
+    assert math.isnan(rows[1]["cost_vs_ref_hi"]) and rows[1]["meets_bar"] is None
+    assert meets_bar({"cost_vs_ref_hi": 0.5, "separation_vs_ref_lo": 1.0, "collision_episodes_avoidable": 0})
+    with pytest.raises(ValueError, match="certificate classes"):
+        add_statistics(*_rows_and_results()[:2], "tracker a=0.02", ["avoidable"])
+
+
+def test_summary_page_shows_mean_and_interval_and_json_keeps_them_apart(tmp_path):
+    from uav_pursuit_env.results import add_statistics, certificate_note, summary_markdown, write_json
+
+    rows, results, classes = _rows_and_results()
+    for r, res in zip(rows, results):
+        r.update(episodes=len(res.tracking_cost), min_separation_worst=float(res.min_separation.min()),
+                 episodes_with_collision=int((res.collisions > 0).sum()), decision_time_us=1.0)
+    add_statistics(rows, results, "tracker a=0.02", classes)
+    md = summary_markdown("t", rows, "tracker a=0.02", classes)
+    g = rows[1]
+    cell = f"{g['tracking_cost_mean'] / 1e6:.2f} [{g['tracking_cost_mean_lo'] / 1e6:.2f}, " \
+           f"{g['tracking_cost_mean_hi'] / 1e6:.2f}]"
+    assert cell in md and f"{g['cost_vs_ref']:.3f} [{g['cost_vs_ref_lo']:.3f}, {g['cost_vs_ref_hi']:.3f}]" in md
+    assert certificate_note(classes) in md and "36 of 40 episodes certified avoidable" in md
+    assert "| meets bar |" in md and "- good: meets the bar" in md and "- collides: does not meet the bar" in md
+    assert "start / proven / undecided" in md and "| 2: 1 / 1 / 0 |" in md  # good's collisions, not certified
+    p = write_json(tmp_path / "r.json", {"rows": rows, "inf": math.inf, "nan": math.nan})
+    doc = json.loads(p.read_text())
+    assert doc["inf"] == "inf" and doc["nan"] is None
+    assert doc["rows"][1]["cost_vs_ref_lo"] == g["cost_vs_ref_lo"]

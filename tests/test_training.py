@@ -282,9 +282,23 @@ def test_compare_end_to_end_on_a_tiny_suite(tiny_run, tmp_path):
         assert (out / f).exists(), f
     assert len(list(out.glob("anim_*.gif"))) == len(rows)
     md = (out / "results.md").read_text()
-    assert "run" in md and "tracking cost mean ± std [km²·s]" in md and "cost / tracker a=0.02" in md
+    assert "run" in md and "tracking cost [km²·s], mean [95 % CI]" in md
     learned = [r for r in rows if r["kind"] == "learned"][0]
     assert learned["episodes"] == 3 and np.isfinite(learned["tracking_cost_mean"])
+    # intervals (estimate, lo, hi) in the JSON; certificates computed for this ad-hoc suite, cached in --out
+    doc = json.loads((out / "results.json").read_text())
+    got = {r["policy"]: r for r in doc["rows"]}[learned["policy"]]
+    assert got["tracking_cost_mean_lo"] <= got["tracking_cost_mean"] <= got["tracking_cost_mean_hi"]
+    assert (out / "certificates.json").exists() and "Certificates: computed" in md
+    assert got["collision_episodes_avoidable"] + got["collision_episodes_not_certified"] == got[
+        "episodes_with_collision"]
+    if alphas:
+        assert "cost / tracker a=0.02 [95 % CI]" in md and "| meets bar |" in md
+        assert got["cost_vs_ref_lo"] <= got["cost_vs_ref"] <= got["cost_vs_ref_hi"]
+        assert got["meets_bar"] == (got["cost_vs_ref_hi"] < 1 and got["separation_vs_ref_lo"] > 0
+                                    and got["collision_episodes_avoidable"] == 0)
+    header = (out / "episodes.csv").read_text().splitlines()[0]
+    assert header.startswith("policy,seed,certificate,")
 
 
 def test_demo_runs_on_the_shipped_models(tmp_path, capsys):
@@ -303,3 +317,8 @@ def test_demo_runs_on_the_shipped_models(tmp_path, capsys):
     assert {r["suite"] for r in rows} == {"random_2uav", "head_on", "random_5uav"}
     assert any(r["policy"] == "ppo_2uav_worst_case" for r in rows)
     assert (tmp_path / "summary.md").exists() and "tracker a=0.02" in capsys.readouterr().out
+    # the suites' bundled certificates are used (read, not recomputed or rewritten)
+    summary = (tmp_path / "summary.md").read_text()
+    assert summary.count("Avoidability certificates: ") == 3 and summary.count("stored with the suite") == 3
+    assert not list(tmp_path.glob("*/certificates.json"))
+    assert all(r["meets_bar"] in (True, False, None) and "collision_episodes_avoidable" in r for r in rows)

@@ -11,12 +11,24 @@ seeds (episode ``k`` starts from ``default_rng(seeds[k])``) and the evader seed,
 policy faces exactly the same scenarios (:mod:`uav_pursuit_env.rollout`). The suite
 decides the env; a model trained for another team size is skipped with a note.
 
-Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv``, ``results.md``
-(per policy: tracking cost mean ± std, RMS distance, minimum separation mean and worst,
-collisions, compute time per UAV decision, and the cost relative to the tracker at the
-reference alpha; the table and plot formats are :mod:`uav_pursuit_env.results`'s, costs in
-km²·s), ``cost_vs_separation.png`` (the tracker's alpha sweep as a curve, learned
-policies as points) and ``anim_<policy>.gif`` (the suite's first episode).
+Statistics (:mod:`uav_pursuit_env.results`, :mod:`uav_pursuit_env.stats`): per policy, the
+mean tracking cost and the mean minimum separation with 95 % BCa bootstrap intervals; against
+the tracker at alpha = 0.02 on the same seeds, the paired cost ratio and the paired separation
+difference with their intervals; the episodes with a collision split by the episode's
+avoidability certificate (certified avoidable / not certified: starts in collision, proven
+unavoidable, undecided); and the verdict ``meets_bar`` (cost ratio's upper bound < 1,
+separation difference's lower bound > 0, no collision in a certified-avoidable episode).
+
+Certificates (:mod:`uav_pursuit_env.safety`): the suite's bundled
+``<suite>.certificates.json`` when it is valid for the run's config (it is only read);
+otherwise they are computed once and cached in ``--out``/``certificates.json``.
+
+Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv`` and ``results.json``
+(raw SI values, every interval as estimate, ``_lo``, ``_hi``), ``results.md`` (the table as
+``mean [lo, hi]``, costs in km²·s, and the bar verdicts), ``episodes.csv`` (per policy and
+episode, with its certificate class), ``cost_vs_separation.png`` (the tracker's alpha sweep as
+a curve, learned policies as points, 95 % intervals as error bars) and ``anim_<policy>.gif``
+(the suite's first episode).
 """
 
 from __future__ import annotations
@@ -29,17 +41,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
 from uav_pursuit_env.errors import InputError
 from uav_pursuit_env.results import (
-    TABLE_NOTE,
-    markdown_table,
+    SUMMARY_FIELDS,
+    add_statistics,
+    certificate_class,
     plot_cost_vs_separation,
-    summary_columns,
+    summary_markdown,
     tracker_label,
     write_csv,
+    write_json,
 )
 
 SUITES = Path(__file__).parent / "suites"
@@ -70,6 +82,7 @@ def load_suite(name_or_path: str | Path) -> dict[str, Any]:
     if not isinstance(suite.get("env", {}), dict):
         raise InputError(f"suite {p}: env must be an object of config fields")
     suite.setdefault("name", p.stem)
+    suite["path"] = str(p)
     suite.setdefault("env", {})
     suite.setdefault("evader_seed", 0)
     return suite
@@ -174,8 +187,17 @@ def compare_suite(
         models=[e.source for e in entries if e.kind == "learned"],
         skipped=skipped,
     )
-    start_hit = _starts_in_collision(cfg, seeds)
+    from uav_pursuit_env.safety import certificates_for_episodes, certificates_path
+
+    stored = certificates_path(suite["path"]) if suite.get("path") else None
+    certs, cert_source = certificates_for_episodes(
+        cfg, seeds, stored=stored if stored is not None and stored.exists() else None,
+        cache=out / "certificates.json", suite=suite["name"],
+    )
+    classes = [certificate_class(c) for c in certs]
     rows: list[dict[str, Any]] = []
+    results = []
+    episode_rows: list[dict[str, Any]] = []
     for e in entries:
         t0 = time.perf_counter()
         res = rollout(
@@ -187,85 +209,49 @@ def compare_suite(
             progress=progress,
             desc=e.name,
         )
-        s = res.summary()
-        s["collision_episodes_excl_start"] = int(np.sum((res.collisions > 0) & ~start_hit))
         rows.append(
             {
                 "policy": e.name,
                 "kind": e.kind,
                 "alpha": e.alpha,
-                **s,
+                **res.summary(),
                 "wall_s": round(time.perf_counter() - t0, 2),
                 "source": e.source,
             }
         )
+        results.append(res)
+        episode_rows += [
+            {"policy": e.name, "seed": sd, "certificate": classes[k], "tracking_cost": float(res.tracking_cost[k]),
+             "rms_distance": float(res.rms_distance[k]), "min_separation": float(res.min_separation[k]),
+             "collisions": int(res.collisions[k])}
+            for k, sd in enumerate(seeds)
+        ]
         if gif:
             from uav_pursuit_env.render import save_animation
 
             frames = episode_frames(cfg, res, 0, every=max(1, gif_every))
             save_animation(frames, out / f"anim_{_safe(e.name)}.gif", fps=10)
-    ref = next((r for r in rows if r["kind"] == "tracker" and r["alpha"] == REF_ALPHA), None)
-    for r in rows:
-        r["cost_vs_ref"] = (r["tracking_cost_mean"] / ref["tracking_cost_mean"]) if ref else None
-    note = (
-        (
-            f"{int(start_hit.sum())} of {len(seeds)} episodes start with two UAVs closer than "
-            f"collision_distance = {cfg.collision_distance:g} m (a collision no policy can avoid); "
-            "the column '… not starting in one' leaves them out."
-        )
-        if start_hit.any()
-        else ""
-    )
-    write_tables(rows, out, suite["name"], len(seeds), ref is not None, note)
+    ref = tracker_label(REF_ALPHA)
+    add_statistics(rows, results, ref, classes)
+    write_csv(out / "episodes.csv", episode_rows)
+    write_tables(rows, out, suite["name"], len(seeds), classes, f"Certificates: {cert_source}.")
     title = f"{suite['name']} ({len(seeds)} episodes)"
     plot_cost_vs_separation(rows, out / "cost_vs_separation.png", title)
     return rows
 
 
-def _starts_in_collision(cfg, seeds) -> np.ndarray:
-    """Episodes whose initial state already has a pair within ``collision_distance``."""
-    from uav_pursuit_env.rollout import suite_initial_states
-
-    p = suite_initial_states(cfg, seeds)["uav_pos"]  # (E, N, 2)
-    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
-    d[:, np.arange(p.shape[1]), np.arange(p.shape[1])] = np.inf
-    return d.min(axis=(1, 2)) < cfg.collision_distance
+CSV_FIELDS = (*SUMMARY_FIELDS, "wall_s", "source")
 
 
-CSV_FIELDS = (
-    "policy",
-    "kind",
-    "alpha",
-    "episodes",
-    "tracking_cost_mean",
-    "tracking_cost_std",
-    "cost_vs_ref",
-    "rms_distance_mean",
-    "rms_distance_std",
-    "min_separation_mean",
-    "min_separation_std",
-    "min_separation_worst",
-    "collisions",
-    "episodes_with_collision",
-    "collision_episodes_excl_start",
-    "return_mean",
-    "decision_time_us",
-    "wall_s",
-    "source",
-)
-
-
-def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool, note: str = "") -> None:
-    """``results.csv`` (raw SI values) and ``results.md`` (the shared summary table)."""
+def write_tables(rows, out: Path, suite_name: str, n: int, classes=None, note: str = "") -> None:
+    """``results.csv`` and ``results.json`` (raw SI values, every interval as estimate, lo,
+    hi) and ``results.md`` (the shared summary page of :mod:`uav_pursuit_env.results`)."""
     write_csv(out / "results.csv", rows, CSV_FIELDS)
-    ref = tracker_label(REF_ALPHA)
-    md = [f"# {suite_name}: {n} episodes", "", TABLE_NOTE, "",
-          markdown_table(rows, summary_columns(ref_label=ref, excl_start=True)), ""]
-    if note:
-        md += [note, ""]
-    if not has_ref:
-        md.append(f"(no {ref} in this run, so no relative cost)")
-    (out / "results.md").write_text("\n".join(md) + "\n")
+    write_json(out / "results.json", {"suite": suite_name, "episodes": n, "reference": tracker_label(REF_ALPHA),
+                                      "rows": [{k: r.get(k) for k in CSV_FIELDS} for r in rows]})
+    md = summary_markdown(f"{suite_name}: {n} episodes", rows, tracker_label(REF_ALPHA), classes,
+                          [note] if note else [])
+    (out / "results.md").write_text(md)
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -308,7 +294,8 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         print(f"\n({suite['name']}: {n} episodes in {time.perf_counter() - t0:.1f} s)\n")
         print((out / "results.md").read_text())
         print(
-            f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
+            f"\nwrote {out}/results.md, results.csv, results.json, episodes.csv, "
+            "cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
     if args.demo:

@@ -1169,3 +1169,31 @@ def certificates_for_suite(
     if cache is not None:
         write_certificates(cache, cfg, certs, library, horizon, margin, suite=suite, prove=prove)
     return {c.seed: c.to_dict() for c in certs}
+
+
+def certificates_for_episodes(
+    config: UAVPursuitConfig | dict | None,
+    seeds: Sequence[int],
+    stored: str | Path | None = None,
+    cache: str | Path | None = None,
+    suite: str | None = None,
+) -> tuple[list[dict], str]:
+    """The certificates of a run's episodes (dicts, in the order of ``seeds``) and where they
+    came from: ``stored`` (a suite's bundled ``*.certificates.json``, only read, never
+    written) when it is valid for this config and covers every seed; else ``cache`` (e.g.
+    the run's output folder) when valid there; else computed (:func:`certify_suite`) and
+    written to ``cache`` if given. The second value says which, for the report."""
+    cfg = resolve_config(config)
+    seeds = _check_seeds(seeds)
+    if stored is not None:
+        got = read_certificates(stored, cfg, seeds)
+        if got is not None:
+            return [got[s] for s in seeds], f"stored with the suite ({Path(stored).name})"
+    if cache is not None:
+        got = read_certificates(cache, cfg, seeds)
+        if got is not None:
+            return [got[s] for s in seeds], f"cached in {cache}"
+    t0 = time.perf_counter()
+    got = certificates_for_suite(cfg, seeds, cache=cache, suite=suite)
+    where = f"computed in {time.perf_counter() - t0:.1f} s" + (f", cached in {cache}" if cache is not None else "")
+    return [got[s] for s in seeds], where
