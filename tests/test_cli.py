@@ -38,11 +38,26 @@ def test_evaluate_prints_table_and_writes_results(tmp_path, capsys):
     rows = json.loads((out / "summary.json").read_text())
     assert [r["alpha"] for r in rows] == [0.0, 0.02] and rows[0]["episodes"] == 3
     assert (out / "episodes.csv").read_text().count("\n") == 7
-    # the shared table (uav_pursuit_env.results): costs in km²·s, the unit in the header
+    assert "certificate" in (out / "episodes.csv").read_text().splitlines()[0]
+    # the shared table (uav_pursuit_env.results): costs in km²·s, the unit in the header, mean [lo, hi]
     md = (out / "summary.md").read_text()
-    cost = rows[1]["tracking_cost_mean"] / 1e6
-    assert "| tracking cost mean ± std [km²·s] |" in md and f"| tracker a=0.02 | {cost:.2f} ± " in md
+    r = rows[1]
+    cell = (f"| tracker a=0.02 | {r['tracking_cost_mean'] / 1e6:.2f} [{r['tracking_cost_mean_lo'] / 1e6:.2f}, "
+            f"{r['tracking_cost_mean_hi'] / 1e6:.2f}] |")
+    assert "| tracking cost [km²·s], mean [95 % CI] |" in md and cell in md
+    # the paired comparison against the tracker at alpha = 0.02 and the collision split by certificate
+    a0 = rows[0]
+    assert a0["cost_vs_ref_lo"] <= a0["cost_vs_ref"] <= a0["cost_vs_ref_hi"] and a0["meets_bar"] in (True, False)
+    assert a0["collision_episodes_avoidable"] + a0["collision_episodes_not_certified"] == a0["episodes_with_collision"]
+    assert "Avoidability certificates: " in md and (out / "certificates.json").exists()
     assert (out / "cost_vs_separation.png").exists()
+    # --no-certify: no certificates, no split, no bar verdict
+    out2 = tmp_path / "e2"
+    assert main(["evaluate", "--episodes", "2", "--alpha", "0.02", "--no-certify", "--centre", "centroid",
+                 "--set", "max_cycles=3", "--out", str(out2)]) == 0
+    row = json.loads((out2 / "summary.json").read_text())[0]
+    assert row["collision_episodes_avoidable"] is None and not (out2 / "certificates.json").exists()
+    assert json.loads((out2 / "config.json").read_text())["centre"] == "centroid"
 
 
 def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
@@ -52,6 +67,8 @@ def test_head_on_writes_plot_gif_and_closest_distance(tmp_path):
     assert [r["alpha"] for r in rows] == [0.0, 0.02]
     # with alpha = 0 the symmetric UAVs fly through each other (0 m); the metric is exact
     assert rows[0]["closest_distance_m"] < 1.0 and rows[0]["collisions"] > 0
+    # the default reading keeps them about 182 m apart at alpha = 0.02 (closest at t = 13 s)
+    assert 150.0 < rows[1]["closest_distance_m"] < 250.0 and rows[1]["collisions"] == 0
     assert all(0 <= r["time_of_closest_s"] <= 16 for r in rows)
     assert (out / "head_on.png").exists() and (out / "head_on_alpha0.02.gif").exists()
     cfg = json.loads((out / "config.json").read_text())["env"]
@@ -65,9 +82,19 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
     assert main(args) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert (cfg["centre"], cfg["escape"], cfg["head_on_cone_deg"]) == ("box", "cpa", 10.0)
-    # the options change the head-on result (default: the UAVs almost meet at t = 14 s)
+    assert (cfg["activation"], cfg["budget"]) == ("le", "worst")  # the defaults, recorded
+    # the strict activation test: the UAVs start exactly r_th apart, so nobody reacts at t = 0
+    lt, le = tmp_path / "lt", tmp_path / "le"
+    for folder, act in ((lt, "lt"), (le, "le")):
+        assert main(["head-on", "--no-gif", "--alpha", "0.02", "--centre", "box", "--escape", "cpa",
+                     "--activation", act, "--budget", "eq11", "--set", "max_cycles=30", "--out", str(folder)]) == 0
+    assert json.loads((lt / "config.json").read_text())["budget"] == "eq11"
+    d_lt, d_le = (json.loads((f / "head_on.json").read_text())[0]["closest_distance_m"] for f in (lt, le))
+    assert d_lt != d_le
+    # the options change the head-on result (literal reading: the UAVs almost meet at t = 14 s)
     base = tmp_path / "b"
-    assert main(["head-on", "--no-gif", "--alpha", "0.02", "--set", "max_cycles=10", "--out", str(base)]) == 0
+    assert main(["head-on", "--no-gif", "--alpha", "0.02", "--centre", "centroid", "--escape", "position",
+                 "--set", "max_cycles=10", "--out", str(base)]) == 0
     got = json.loads((out / "head_on.json").read_text())[0]["closest_distance_m"]
     ref = json.loads((base / "head_on.json").read_text())[0]["closest_distance_m"]
     assert got > ref + 50
@@ -79,6 +106,8 @@ def test_head_on_and_sweep_accept_avoidance_options(tmp_path):
         main(["head-on", "--head-on-cone", "95", "--out", str(tmp_path / "x")])
     with pytest.raises(SystemExit):
         main(["sweep", "--centre", "nope", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--budget", "nope", "--out", str(tmp_path / "x")])
 
 
 def test_sweep_runs_in_parallel_and_writes_figures(tmp_path):
