@@ -68,6 +68,8 @@ from uav_pursuit_env.dynamics import (
     longitudinal_limits_xy,
     project_body_xy,
 )
+from uav_pursuit_env.errors import ConfigError, ConfigTypeError, InputError
+from uav_pursuit_env.inputs import real_array
 from uav_pursuit_env.tracking import (
     quadratic_form,
     quadratic_form_cost_xy,
@@ -78,6 +80,36 @@ from uav_pursuit_env.tracking import (
 )
 
 SOLVERS = ("exact", "sampling")
+SPEED_TOL = 1e-6
+"""Relative tolerance (of ``v_max``) on the speeds given to the public entry points: a
+speed outside ``[v_min, v_max]`` by more is an input error (the feasible set is not the
+one the solvers search); 1e-6 covers speeds decoded from float32 observations (~6e-8)."""
+
+
+def check_config(config) -> UAVPursuitConfig:
+    """``config`` if it is a :class:`~uav_pursuit_env.config.UAVPursuitConfig`, else ``ConfigTypeError``."""
+    if not isinstance(config, UAVPursuitConfig):
+        raise ConfigTypeError(f"config must be a UAVPursuitConfig, got {type(config).__name__}")
+    return config
+
+
+def check_solver(solver) -> str:
+    if not isinstance(solver, str) or solver not in SOLVERS:
+        raise ConfigError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    return solver
+
+
+def check_speeds(speed: np.ndarray, config: UAVPursuitConfig, what: str) -> None:
+    """Raise :class:`~uav_pursuit_env.errors.InputError` unless every speed is finite and
+    in ``[v_min, v_max]`` within :data:`SPEED_TOL` (a zero or NaN speed has no heading)."""
+    tol = SPEED_TOL * config.v_max
+    bad = ~((speed >= config.v_min - tol) & (speed <= config.v_max + tol))
+    if bad.any():
+        s = float(np.asarray(speed)[bad].flat[0])
+        raise InputError(
+            f"{what}: speed {s!r} m/s outside [v_min, v_max] = [{config.v_min}, {config.v_max}] "
+            "(an observation or state of another config?)"
+        )
 
 SAMPLING_REL_GAP = 2e-3
 """Documented bound on the sampling solver's relative excess ``J/J_opt - 1`` on the
@@ -511,13 +543,36 @@ def worst_case_command(y, v, z, config: UAVPursuitConfig, solver: str = "exact",
     """``u* = argmin J_worst`` over the tracker's feasible set, in the GLOBAL frame.
 
     ``y``, ``v`` (UAV positions and velocities) and ``z`` (target positions) are arrays
-    with a trailing dimension of 2 and broadcastable leading dimensions; the result has
-    the broadcast shape. ``solver`` is ``"exact"`` or ``"sampling"`` (module docstring);
-    ``rng`` (a ``numpy.random.Generator`` or a seed) feeds the sampling solver only.
-    The interval is ``config.horizon_dt``.
+    of real numbers with a trailing dimension of 2 and broadcastable leading dimensions;
+    the result has the broadcast shape. ``solver`` is ``"exact"`` or ``"sampling"`` (module
+    docstring); ``rng`` (a ``numpy.random.Generator`` or a seed) feeds the sampling solver
+    only. The interval is ``config.horizon_dt``.
+
+    Bad input raises a ``ValueError``: a config that is not a ``UAVPursuitConfig`` or an
+    unknown solver :class:`~uav_pursuit_env.errors.ConfigError`; non-real, non-finite,
+    mis-shaped or empty arrays, and speeds ``|v|`` outside ``[v_min, v_max]`` (beyond
+    :data:`SPEED_TOL`; zero has no heading) :class:`~uav_pursuit_env.errors.InputError`.
+    So the result is always a finite command in the feasible set.
     """
-    if solver not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    check_config(config)
+    check_solver(solver)
+    arrs = []
+    for name, x in (("y", y), ("v", v), ("z", z)):
+        a = real_array(x, f"worst_case_command: {name}")
+        if a.ndim < 1 or a.shape[-1] != 2:
+            raise InputError(f"worst_case_command: {name} must have a trailing dimension of 2, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"worst_case_command: {name} must be finite (got NaN or inf)")
+        arrs.append(a)
+    try:
+        y, v, z = np.broadcast_arrays(*arrs)
+    except ValueError:
+        raise InputError(
+            f"worst_case_command: shapes {[a.shape for a in arrs]} of y, v, z do not broadcast"
+        ) from None
+    if y.size == 0:
+        raise InputError("worst_case_command: empty batch")
+    check_speeds(dyn.speed_of(v), config, "worst_case_command: v")
     shape, s, d, v_b = _body_inputs(y, v, z)
     if solver == "exact":
         ub = exact_body(s, d, config)

@@ -26,6 +26,14 @@ Tolerance of "the env leaves the action unchanged"
 
 Randomness (``solver="sampling"``, ``line_search="sampling"``) comes from one
 ``numpy.random.Generator`` seeded with ``seed`` (:meth:`seed` reseeds).
+
+Bad input is an error, never a NaN, empty or infeasible command: constructor arguments
+out of range raise :class:`~uav_pursuit_env.errors.ConfigError`; observations and states
+that are not real, finite, of this config's shape, non-empty, or not what this config's
+env produces (a decoded speed outside ``[v_min, v_max]`` beyond
+:data:`baselines.solvers.SPEED_TOL`, a heading that is not a unit vector, a mask not 0 or 1,
+any entry outside the config's observation bounds) raise
+:class:`~uav_pursuit_env.errors.InputError` (both ``ValueError``).
 """
 
 from __future__ import annotations
@@ -35,11 +43,37 @@ from collections.abc import Mapping
 import numpy as np
 
 from uav_pursuit_env import dynamics as dyn
-from uav_pursuit_env.config import UAVPursuitConfig
-from uav_pursuit_env.observation import MASK, REL_POS, REL_VEL, SPEED, TARGET_POS, neighbor_slots, obs_dim
+from uav_pursuit_env.config import MAX_LENGTH, UAVPursuitConfig
+from uav_pursuit_env.errors import ConfigError, InputError
+from uav_pursuit_env.inputs import real_array
+from uav_pursuit_env.observation import (
+    HEADING,
+    MASK,
+    REL_POS,
+    REL_VEL,
+    SPEED,
+    TARGET_POS,
+    neighbor_slots,
+    obs_dim,
+    observation_bounds,
+)
 
 from .avoidance import _check, centre_flag, cone_cosine, draw_taus, escape_flag, tracker_batch
-from .solvers import SOLVERS, exact_body, sampling_body
+from .solvers import SPEED_TOL, check_config, check_solver, check_speeds, exact_body, sampling_body
+
+MAX_N_GAMMA = 10_000
+"""Largest ``n_gamma`` (Algorithm 1's samples per decision; memory ``8 n n_gamma`` bytes)."""
+TARGET = "target"  # the env's learning-evader agent (uav_pursuit_env.env.TARGET): not a UAV
+
+
+def _real(name: str, val, lo: float, hi: float, hi_open: bool = False) -> float:
+    """``val`` as a float if it is a real number in ``[lo, hi]`` (``[lo, hi)``), else ConfigError."""
+    if isinstance(val, bool | np.bool_) or not isinstance(val, int | float | np.integer | np.floating):
+        raise ConfigError(f"{name} must be a real number, got {val!r}")
+    x = float(val)
+    if not (lo <= x and (x < hi if hi_open else x <= hi)):
+        raise ConfigError(f"{name} must lie in [{lo}, {hi}{')' if hi_open else ']'}, got {val!r}")
+    return x
 
 
 class CollisionAvoidanceTracker:
@@ -80,22 +114,30 @@ class CollisionAvoidanceTracker:
         head_on_cone_deg: float = 0.0,
         escape: str = "position",
     ):
-        self.config = cfg = config if config is not None else UAVPursuitConfig()
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        _check(line_search, centre, escape, float(head_on_cone_deg))
-        if not (alpha >= 0.0 and np.isfinite(alpha)):
-            raise ValueError(f"alpha must be finite and >= 0, got {alpha!r}")
-        if not r_th >= 0.0:
-            raise ValueError(f"r_th must be >= 0, got {r_th!r}")
-        if int(n_gamma) < 0:
-            raise ValueError(f"n_gamma must be >= 0, got {n_gamma!r}")
-        self.alpha, self.r_th = float(alpha), float(r_th)
+        self.config = cfg = check_config(config if config is not None else UAVPursuitConfig())
+        check_solver(solver)
+        alpha = _real("alpha", alpha, 0.0, 1e9)
+        r_th = _real("r_th", r_th, 0.0, MAX_LENGTH)
+        head_on_tol = _real("head_on_tol", head_on_tol, 0.0, 1.0)
+        head_on_cone_deg = _real("head_on_cone_deg", head_on_cone_deg, 0.0, 90.0, hi_open=True)
+        for name, val in (("line_search", line_search), ("centre", centre), ("escape", escape)):
+            if not isinstance(val, str):
+                raise ConfigError(f"{name} must be a str, got {val!r}")
+        try:
+            _check(line_search, centre, escape, head_on_cone_deg)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+        if isinstance(n_gamma, bool | np.bool_) or not isinstance(n_gamma, int | np.integer):
+            raise ConfigError(f"n_gamma must be an int, got {n_gamma!r}")
+        if not 0 <= n_gamma <= MAX_N_GAMMA:
+            raise ConfigError(f"n_gamma must lie in [0, {MAX_N_GAMMA}], got {n_gamma!r}")
+        self.alpha, self.r_th = alpha, r_th
         self.solver, self.line_search = solver, line_search
-        self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, float(head_on_tol)
-        self.head_on_cone_deg, self.escape = float(head_on_cone_deg), escape
+        self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, head_on_tol
+        self.head_on_cone_deg, self.escape = head_on_cone_deg, escape
         self.obs_dim = obs_dim(cfg)
         self.k = cfg.k
+        self._low, self._high = (b.astype(np.float64) for b in observation_bounds(cfg))
         self._lim = dyn.limits(cfg)
         self.rng = np.random.default_rng(seed)
         self.last: dict[str, np.ndarray] = {}
@@ -109,17 +151,34 @@ class CollisionAvoidanceTracker:
         neighbour offsets ``nb (n, K, 2)``, ``mask (n, K)`` and optional neighbour relative
         velocities ``nbv (n, K, 2)`` (``None``: unknown, taken as 0; only the cone's
         "closing" test and ``escape="cpa"`` use them). Diagnostics of the last call
-        (``u_star``, ``u_avd``, ``gamma``, ``gamma_max``, ``active``) are in :attr:`last`."""
+        (``u_star``, ``u_avd``, ``gamma``, ``gamma_max``, ``active``) are in :attr:`last`.
+        Inputs must be real, finite and non-empty, speeds in ``[v_min, v_max]`` (within
+        :data:`~baselines.solvers.SPEED_TOL`), ``mask`` booleans (or 0/1), else ``InputError``."""
         cfg = self.config
-        s = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
+        s = real_array(speed, "speed").reshape(-1)
         n = s.shape[0]
-        d = np.ascontiguousarray(d, dtype=np.float64).reshape(n, 2)
-        nb = np.ascontiguousarray(nb, dtype=np.float64).reshape(n, -1, 2)
-        mask = np.ascontiguousarray(mask, dtype=np.bool_).reshape(n, -1)
-        if nbv is None:
-            nbv = np.zeros_like(nb)
-        else:
-            nbv = np.ascontiguousarray(nbv, dtype=np.float64).reshape(nb.shape)
+        if n == 0:
+            raise InputError("command_body: empty batch")
+        d = real_array(d, "d")
+        nb = real_array(nb, "nb")
+        if nb.size % (2 * n):
+            raise InputError(f"command_body: nb must hold (n, K, 2) values with n = {n}, got shape {nb.shape}")
+        K = nb.size // (2 * n)  # any number of neighbour slots (the observation's is config.k)
+        nbv = np.zeros_like(nb) if nbv is None else real_array(nbv, "nbv")
+        for name, x, shape in (("d", d, (n, 2)), ("nb", nb, (n, K, 2)), ("nbv", nbv, (n, K, 2))):
+            if x.size != np.prod(shape):
+                raise InputError(f"command_body: {name} must hold {shape} values, got shape {x.shape}")
+            if not np.all(np.isfinite(x)):
+                raise InputError(f"command_body: {name} must be finite (got NaN or inf)")
+        m = np.asarray(mask)
+        if m.dtype.kind not in "biuf" or m.size != n * K or not np.all((m == 0) | (m == 1)):
+            raise InputError(f"command_body: mask must hold {n * K} values, each 0/1 or a bool")
+        check_speeds(s, cfg, "command_body")
+        s = np.ascontiguousarray(s)
+        d = np.ascontiguousarray(d).reshape(n, 2)
+        nb = np.ascontiguousarray(nb).reshape(n, K, 2)
+        nbv = np.ascontiguousarray(nbv).reshape(n, K, 2)
+        mask = np.ascontiguousarray(m, dtype=np.bool_).reshape(n, K)
         if self.solver == "exact":
             u_star = exact_body(s, d, cfg)
         else:
@@ -144,13 +203,36 @@ class CollisionAvoidanceTracker:
 
     def decode(self, obs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(speed, d, nb, mask, nbv)`` from observations ``(..., D)`` (flattened to ``n``
-        rows); ``nbv`` are the neighbours' body-frame relative velocities."""
+        rows); ``nbv`` are the neighbours' body-frame relative velocities. The observations
+        are validated (module docstring): real, finite, non-empty, of this config's length
+        and consistent with this config (speed band, unit heading, 0/1 masks, bounds)."""
         cfg = self.config
-        o = np.asarray(obs, dtype=np.float64)
-        if o.shape[-1] != self.obs_dim:
-            raise ValueError(f"observations must have a last dimension of {self.obs_dim}, got {o.shape}")
+        o = real_array(obs, "observations")
+        if o.ndim == 0 or o.shape[-1] != self.obs_dim:
+            raise InputError(f"observations must have a last dimension of {self.obs_dim}, got shape {o.shape}")
         o = o.reshape(-1, self.obs_dim)
+        if o.shape[0] == 0:
+            raise InputError("observations: empty batch")
+        if not np.all(np.isfinite(o)):
+            raise InputError("observations must be finite (got NaN or inf)")
         P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
+        check_speeds(o[:, SPEED] * V, cfg, "observations")
+        h = o[:, HEADING]
+        if np.any(np.abs((h * h).sum(-1) - 1.0) > 1e-5):
+            raise InputError("observations: the heading is not a unit vector (not an observation of this env?)")
+        mk = neighbor_slots(o, self.k)[:, :, MASK]
+        if not np.all((mk == 0.0) | (mk == 1.0)):
+            raise InputError("observations: neighbour masks must be 0 or 1 (not an observation of this env?)")
+        tol = SPEED_TOL * (1.0 + np.abs(self._low)), SPEED_TOL * (1.0 + np.abs(self._high))
+        out = (o < np.where(np.isfinite(self._low), self._low - tol[0], -np.inf)) | (
+            o > np.where(np.isfinite(self._high), self._high + tol[1], np.inf)
+        )
+        if out.any():
+            i = int(np.flatnonzero(out.any(0))[0])
+            raise InputError(
+                f"observations: entry {i} outside this config's observation bounds "
+                f"[{self._low[i]}, {self._high[i]}] (an observation of another config?)"
+            )
         slots = neighbor_slots(o, self.k)
         return (o[:, SPEED] * V, o[:, TARGET_POS] * P, slots[:, :, REL_POS] * P, slots[:, :, MASK] > 0.5,
                 slots[:, :, REL_VEL] * V)
@@ -167,20 +249,45 @@ class CollisionAvoidanceTracker:
 
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """PettingZoo-style: ``{agent: obs}`` -> ``{agent: action}`` (float32) for the UAV
-        agents (agents whose observation is not a UAV's, e.g. ``target``, are skipped)."""
-        agents = [a for a, o in observations.items() if np.shape(o) == (self.obs_dim,) and a != "target"]
+        agents. The ``target`` agent (``evader="agent"``) is skipped; every other entry must
+        be a valid UAV observation of this config (else ``InputError`` naming the agent).
+        An empty dict (the env after its episode ended has no agents) gives ``{}``."""
+        if not isinstance(observations, Mapping):
+            raise InputError(f"act() takes a dict agent -> observation, got {type(observations).__name__}")
+        agents = [a for a in observations if a != TARGET]
         if not agents:
             return {}
-        acts = self.act_batch(np.stack([np.asarray(observations[a]) for a in agents]))
+        rows = []
+        for a in agents:
+            o = real_array(observations[a], f"observation of {a!r}")
+            if o.shape != (self.obs_dim,):
+                raise InputError(
+                    f"observation of {a!r} must have shape ({self.obs_dim},) (a UAV of this config), got {o.shape}"
+                )
+            rows.append(o)
+        acts = self.act_batch(np.stack(rows))
         return {a: acts[i].astype(np.float32) for i, a in enumerate(agents)}
 
     def act_state(self, pos, vel, tpos) -> np.ndarray:
         """The same policy fed the TRUE state instead of observations: ``pos``, ``vel``
         ``(E, N, 2)``, ``tpos`` ``(E, 2)``. Each UAV sees its ``K`` nearest others within
-        ``sensing_range`` (as the observation would). Returns actions ``(E, N, 2)``."""
+        ``sensing_range`` (as the observation would). Returns actions ``(E, N, 2)``. The
+        arrays must be real and finite, of these shapes with ``N = n_uavs`` and ``E >= 1``,
+        and the speeds in ``[v_min, v_max]`` (else ``InputError``)."""
         cfg = self.config
-        pos, vel, tpos = (np.asarray(x, dtype=np.float64) for x in (pos, vel, tpos))
-        E, N = pos.shape[:2]
+        pos, vel, tpos = (real_array(x, name) for x, name in ((pos, "pos"), (vel, "vel"), (tpos, "tpos")))
+        N = cfg.n_uavs
+        if pos.ndim != 3 or pos.shape[1:] != (N, 2) or vel.shape != pos.shape or tpos.shape != (pos.shape[0], 2):
+            raise InputError(
+                f"act_state needs pos, vel (E, {N}, 2) and tpos (E, 2), got {pos.shape}, {vel.shape}, {tpos.shape}"
+            )
+        if pos.shape[0] == 0:
+            raise InputError("act_state: empty batch")
+        for name, x in (("pos", pos), ("vel", vel), ("tpos", tpos)):
+            if not np.all(np.isfinite(x)):
+                raise InputError(f"act_state: {name} must be finite (got NaN or inf)")
+        check_speeds(dyn.speed_of(vel), cfg, "act_state: vel")
+        E = pos.shape[0]
         s = dyn.speed_of(vel)
         d = dyn.to_body(tpos[:, None, :] - pos, vel)
         K = self.k

@@ -170,15 +170,16 @@ def plugins(monkeypatch):
         require(cfg, cfg.n_uavs == 3, "n_uavs", "line_test needs 3")
 
     @registry.register_scenario("line_test", validate=need_three)
-    def line_test(rng, cfg, n):
+    def line_test(rngs, cfg):
         """Three UAVs abreast 100 m apart heading +y, random x offset; target 1 km ahead."""
-        x0 = rng.uniform(-50.0, 50.0, (n, 1))
+        n = len(rngs)
+        x0 = np.stack([g.uniform(-50.0, 50.0, 1) for g in rngs])  # (n, 1): env k's draw from rngs[k]
         pos = np.stack((x0 + np.array([-100.0, 0.0, 100.0]), np.zeros((n, 3))), axis=-1)
         vel = np.broadcast_to(np.array([0.0, cfg.init_speed]), (n, 3, 2)).copy()
         return {"uav_pos": pos, "uav_vel": vel, "target_pos": np.tile([0.0, 1000.0], (n, 1))}
 
     @registry.register_evader("circle_test")
-    def circle_test(core, rng, target_actions):
+    def circle_test(core, rngs, target_actions):
         """Drives a circle at ``w_max``, one turn per episode."""
         th = 2 * np.pi * core.steps / core.cfg.max_cycles
         return core.cfg.w_max * np.stack((np.cos(th), np.sin(th)), axis=-1)
@@ -205,13 +206,14 @@ def test_a_registered_scenario_and_evader_run_everywhere(plugins):
 
 def test_bad_plugin_output_is_a_clear_error(plugins):
     @registry.register_evader("too_fast_test")
-    def too_fast_test(core, rng, target_actions):
+    def too_fast_test(core, rngs, target_actions):
         """Twice the speed limit."""
         return 2 * core.cfg.w_max * np.ones((core.E, 2))
 
     @registry.register_scenario("broken_test")
-    def broken_test(rng, cfg, n):
+    def broken_test(rngs, cfg):
         """Forgets two UAVs' velocities."""
+        n = len(rngs)
         return {"uav_pos": np.zeros((n, cfg.n_uavs, 2)), "uav_vel": np.zeros((n, 1, 2)), "target_pos": np.zeros((n, 2))}
 
     core = UAVPursuitCore(UAVPursuitConfig(n_uavs=3, evader="too_fast_test"), num_envs=2, seed=0)
@@ -222,7 +224,7 @@ def test_bad_plugin_output_is_a_clear_error(plugins):
     with pytest.raises(ConfigError, match=r"scenario 'broken_test' returned a bad state: state\['uav_vel'\]"):
         UAVPursuitCore(UAVPursuitConfig(n_uavs=3, scenario="broken_test"))
     with pytest.raises(ConfigError, match="already registered"):
-        registry.register_scenario("ring")(lambda rng, cfg, n: {})
+        registry.register_scenario("ring")(lambda rngs, cfg: {})
 
 
 def test_the_tables_are_the_config_names():

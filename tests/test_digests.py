@@ -19,6 +19,10 @@ import pytest
 import uav_pursuit_env as U
 from uav_pursuit_env.core import UAVPursuitCore
 
+# The metrics the digests were pinned with (sorted). A metric added later is tested on its
+# own, so adding one does not change these digests; extend the tuple when re-pinning.
+DIGEST_METRICS = ("clip", "clip_total", "collisions", "min_separation", "rms_distance", "steps", "tracking_cost")
+
 
 def _h(parts) -> str:
     h = hashlib.sha256()
@@ -52,7 +56,7 @@ def env_digest(kw: dict, seed: int = 3, steps: int = 60) -> str:
             parts += [obs[a], np.float64(rew[a]), np.bool_(term[a]), np.bool_(trunc[a])]
         parts.append(env.state())
     m = env.core.metrics()
-    parts += [m[k] for k in sorted(m)]
+    parts += [m[k] for k in DIGEST_METRICS]
     return _h(parts)
 
 
@@ -66,7 +70,7 @@ def core_digest(kw: dict, num_envs: int = 3, seed: int = 5, steps: int = 40) -> 
         r = core.step(rng.uniform(-1, 1, (num_envs, cfg.n_uavs, 2)), ta)
         parts += [r.obs, r.rewards, r.terminated, r.truncated, r.target_reward]
     m = core.metrics()
-    return _h([*parts, *(m[k] for k in sorted(m))])
+    return _h([*parts, *(m[k] for k in DIGEST_METRICS)])
 
 
 def tracker_digest(kw: dict, alpha: float, seeds=(0, 1, 2, 3), **tracker_kw) -> str:

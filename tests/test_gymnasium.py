@@ -45,7 +45,7 @@ def test_env_checker(env_id):
         check_env(env.unwrapped)
     obs, info = env.reset(seed=3)
     assert obs.shape == (7,) and obs.dtype == np.float32 and obs in env.observation_space
-    assert set(info) == {"tracking_cost", "rms_distance", "clip", "clip_total", "accel", "step"}
+    assert set(info) == {"tracking_cost", "rms_distance", "clip", "clip_total", "cost", "episode_cost", "accel", "step"}
     steps, trunc = 0, False
     while not trunc:
         obs, r, term, trunc, info = env.step(env.action_space.sample())
@@ -195,8 +195,10 @@ def test_vector_seeding_and_bad_input():
     ob, _ = b.reset(seed=9)
     np.testing.assert_array_equal(oa, ob)
     assert not np.array_equal(oa, a.reset(seed=10)[0])
-    with pytest.raises(InputError, match="one int"):
-        a.reset(seed=[1, 2, 3])
+    np.testing.assert_array_equal(a.reset(seed=[9, 10, 11])[0], oa)  # one seed per copy: copy e gets 9 + e
+    for bad in ([1, 2], -1, "9", 1.5, True):
+        with pytest.raises(InputError, match="seed"):
+            a.reset(seed=bad)
     pos = a.core.pos.copy()
     for bad, msg in ((np.full((6, 2), np.nan), "finite"), (np.zeros((3, 2)), "shape")):
         with pytest.raises(InputError, match=msg):

@@ -79,7 +79,8 @@ def test_steps_match_the_core():
     core = UAVPursuitCore(UAVPursuitConfig(**kw), num_envs=4, seed=7)
     rng = np.random.default_rng(0)
     td = env.reset()
-    np.testing.assert_array_equal(td["uav", "observation"].numpy(), core.reset())
+    # the env applies its constructor's seed at its first reset: env e's episode is the one seeded 7 + e
+    np.testing.assert_array_equal(td["uav", "observation"].numpy(), core.reset(seed=7))
     for _ in range(5):
         td.update(_actions(env, rng))
         a = td["uav", "action"].numpy()

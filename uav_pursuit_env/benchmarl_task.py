@@ -41,7 +41,7 @@ from .torchrl import UAV_GROUP, UAVPursuitTorchRLEnv
 
 CONF_DIR = Path(__file__).parent / "benchmarl_conf"
 ENV_NAME = "uav_pursuit"
-_EPISODE_METRICS = ("tracking_cost", "rms_distance", "min_separation", "collisions", "clip_total")
+_EPISODE_METRICS = ("tracking_cost", "rms_distance", "min_separation", "collisions", "clip_total", "episode_cost")
 
 
 class UAVPursuitClass(TaskClass):

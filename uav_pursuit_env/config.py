@@ -8,7 +8,18 @@ docstrings, so the env's doc page (:mod:`uav_pursuit_env.env`) lists them withou
 Bad values raise :class:`~uav_pursuit_env.errors.ConfigError` (a ``ValueError``) naming
 the field, values of the wrong type :class:`~uav_pursuit_env.errors.ConfigTypeError` (also
 a ``TypeError``), unknown keys :class:`~uav_pursuit_env.errors.UnknownConfigKeyError` (also
-a ``TypeError``). ``scenario`` and ``evader`` are validated against the tables of
+a ``TypeError``).
+
+Types: an ``int`` field takes a Python or NumPy integer (or an integral, finite float such
+as ``2.0``), a ``float`` field any real number (Python or NumPy, any width); ``bool`` is
+never a number, strings are never numbers, and NaN is never a value (``inf`` only where a
+field says so). Every numeric field has a range (:data:`RANGES`, listed with each field in
+:func:`field_docs` and the env's doc page): generous physical bounds (lengths up to
+``MAX_LENGTH`` = 1e7 m, speeds ``MAX_SPEED`` = 1e4 m/s, accelerations ``MAX_ACCEL`` = 1e4
+m/s², scales in ``[1e-3, 1e9]``, ``dt`` in ``[1e-4, 1e3]`` s) inside which every derived
+quantity of an episode (the squared distances and their integrals, the reward's division
+by ``dt * reward_distance_scale**2``, the float32 observations) stays finite, so a config
+that is accepted cannot produce ``inf`` or NaN later. ``scenario`` and ``evader`` are validated against the tables of
 :mod:`uav_pursuit_env.registry` (:data:`SCENARIOS`, :data:`EVADER_MODES`), including the
 checks each mode registers (``head_on`` needs two UAVs).
 
@@ -30,12 +41,100 @@ from functools import cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from . import evaders as _evaders  # noqa: F401  (registers the built-in evader modes)
 from . import scenarios as _scenarios  # noqa: F401  (registers the built-in scenarios)
 from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError, require
 from .registry import EVADER_MODES, SCENARIOS
 
-__all__ = ["EVADER_MODES", "SCENARIOS", "UAVPursuitConfig", "field_docs", "resolve_config"]
+__all__ = [
+    "EVADER_MODES", "MAX_ACCEL", "MAX_LENGTH", "MAX_POSITION", "MAX_SPEED", "RANGES", "SCENARIOS", "Range",
+    "UAVPursuitConfig", "field_docs", "resolve_config",
+]
+
+# --- physical bounds of the numeric fields ----------------------------------------------------
+MAX_LENGTH = 1e7
+"""Largest length a config field may hold, m (spawn widths, radii, distances)."""
+MAX_SPEED = 1e4
+"""Largest speed a config field may hold, m/s."""
+MAX_ACCEL = 1e4
+"""Largest acceleration limit (in absolute value), m/s²."""
+MAX_POSITION = 1e9
+"""Largest coordinate (absolute value, m) of an explicit state given to ``reset``."""
+MAX_UAVS = 10_000
+SCALE_MIN, SCALE_MAX = 1e-3, 1e9
+
+
+class Range(NamedTuple):
+    """The allowed values of a numeric field: ``lo <= x <= hi`` (``lo < x`` if
+    ``lo_open``); ``inf_ok``: ``inf`` is allowed too (meaning "unlimited")."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    inf_ok: bool = False
+
+    def __contains__(self, x: object) -> bool:
+        x = float(x)  # type: ignore[arg-type]
+        if self.inf_ok and x == math.inf:
+            return True
+        return (x > self.lo if self.lo_open else x >= self.lo) and x <= self.hi
+
+    def __str__(self) -> str:
+        s = f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}]"
+        return s + (" or inf" if self.inf_ok else "")
+
+
+def _num(x: float) -> str:
+    if float(x).is_integer() and abs(x) < 1e5:
+        return str(int(x))
+    return f"{x:.0e}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+_LEN = Range(0.0, MAX_LENGTH)
+_POS_LEN = Range(0.0, MAX_LENGTH, lo_open=True)
+_SCALE = Range(SCALE_MIN, SCALE_MAX)
+RANGES: dict[str, Range] = {
+    "n_uavs": Range(1, MAX_UAVS),
+    "k_neighbors": Range(0, MAX_UAVS),
+    "sensing_range": Range(0.0, MAX_LENGTH, lo_open=True, inf_ok=True),
+    "v_min": Range(1e-3, MAX_SPEED),
+    "v_max": Range(1e-3, MAX_SPEED),
+    "r_min": Range(1e-3, MAX_LENGTH),
+    "ux_min": Range(-MAX_ACCEL, 0.0),
+    "ux_max": Range(0.0, MAX_ACCEL),
+    "uy_min": Range(-MAX_ACCEL, 0.0),
+    "uy_max": Range(0.0, MAX_ACCEL),
+    "w_max": Range(0.0, MAX_SPEED),
+    "horizon_dt": Range(1e-4, 1e3),
+    "dt": Range(1e-4, 1e3),
+    "max_cycles": Range(1, 10_000_000),
+    "init_speed": Range(1e-3, MAX_SPEED),
+    "uav_spawn_half_width": _LEN,
+    "target_spawn_half_width": _LEN,
+    "head_on_distance": _POS_LEN,
+    "ring_radius": _POS_LEN,
+    "reward_distance_scale": _SCALE,
+    "safety_distance": _LEN,
+    "sep_penalty": Range(0.0, SCALE_MAX),
+    "collision_penalty": Range(0.0, SCALE_MAX),
+    "collision_distance": _LEN,
+    "obs_pos_scale": _SCALE,
+    "obs_vel_scale": _SCALE,
+    "separation_substeps": Range(0, 64),
+    "render_size": Range(16, 4096),
+    "render_view": Range(1.0, MAX_LENGTH),
+}
+"""The range of every numeric field (checked before the relations between fields)."""
+
+
+def _is_int(val: object) -> bool:
+    return isinstance(val, int | np.integer) and not isinstance(val, bool | np.bool_)
+
+
+def _is_real(val: object) -> bool:
+    return (_is_int(val) or isinstance(val, float | np.floating)) and not isinstance(val, bool | np.bool_)
 
 
 @dataclass(frozen=True)
@@ -57,7 +156,7 @@ class UAVPursuitConfig:
 
     # --- UAV limits (paper, eqs. 5-7) ---------------------------------------------------
     v_min: float = 20.0
-    """Minimum airspeed, m/s (no hovering)."""
+    """Minimum airspeed, m/s (no hovering); at most ``v_max``."""
     v_max: float = 40.0
     """Maximum airspeed, m/s."""
     r_min: float = 400.0
@@ -90,7 +189,7 @@ class UAVPursuitConfig:
     scenario: str = "random"
     """Initial-state generator: one of ``SCENARIOS`` (:mod:`uav_pursuit_env.registry`)."""
     init_speed: float = 25.0
-    """Initial UAV speed, m/s (paper: 90 km/h)."""
+    """Initial UAV speed, m/s (paper: 90 km/h); must lie in ``[v_min, v_max]``."""
     uav_spawn_half_width: float = 100.0
     """``random``: UAV positions uniform in ``±this`` (m) per axis ([11])."""
     target_spawn_half_width: float = 200.0
@@ -145,39 +244,34 @@ class UAVPursuitConfig:
         for f in dataclasses.fields(self):
             val = getattr(self, f.name)
             if f.type in ("int", int):
-                if isinstance(val, bool) or not isinstance(val, int | float) or val != int(val):
+                integral = _is_int(val) or (_is_real(val) and math.isfinite(val) and float(val).is_integer())
+                if not integral:
                     raise ConfigTypeError(f"{f.name} must be an int, got {val!r}")
                 object.__setattr__(self, f.name, int(val))
             elif f.type in ("float", float):
-                if isinstance(val, bool) or not isinstance(val, int | float):
-                    raise ConfigTypeError(f"{f.name} must be a number, got {val!r}")
-                if math.isnan(val) or (math.isinf(val) and f.name != "sensing_range"):
+                if not _is_real(val):
+                    raise ConfigTypeError(f"{f.name} must be a real number, got {val!r}")
+                val = float(val)
+                if math.isnan(val) or (math.isinf(val) and not RANGES[f.name].inf_ok):
                     raise ConfigError(f"{f.name} must be finite, got {val!r}")
-                object.__setattr__(self, f.name, float(val))
+                object.__setattr__(self, f.name, val)
             elif f.type in ("bool", bool):
-                if not isinstance(val, bool):
+                if not isinstance(val, bool | np.bool_):
                     raise ConfigTypeError(f"{f.name} must be a bool, got {val!r}")
+                object.__setattr__(self, f.name, bool(val))
             elif f.type in ("str", str) and not isinstance(val, str):
                 raise ConfigTypeError(f"{f.name} must be a str, got {val!r}")
+            if f.name in RANGES:
+                require(self, getattr(self, f.name) in RANGES[f.name], f.name, f"must lie in {RANGES[f.name]}")
         self._validate()
 
     def _validate(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
             require(self, cond, name, msg)
 
-        need(self.n_uavs >= 1, "n_uavs", "must be >= 1")
-        need(self.k_neighbors >= 0, "k_neighbors", "must be >= 0")
-        need(self.sensing_range > 0, "sensing_range", "must be > 0 (inf = unlimited)")
-        need(self.v_min > 0, "v_min", "must be > 0 (fixed-wing UAVs cannot hover)")
+        # the ranges of RANGES are checked in __post_init__; these are the relations
         need(self.v_max >= self.v_min, "v_min", f"must be <= v_max={self.v_max}")
-        need(self.r_min > 0, "r_min", "must be > 0")
-        need(self.ux_min <= 0 <= self.ux_max, "ux_min", "need ux_min <= 0 <= ux_max")
-        need(self.uy_min <= 0 <= self.uy_max, "uy_min", "need uy_min <= 0 <= uy_max")
-        need(self.w_max >= 0, "w_max", "must be >= 0")
         need(self.evader in EVADER_MODES, "evader", f"must be one of {EVADER_MODES.names()}")
-        need(self.horizon_dt > 0, "horizon_dt", "must be > 0")
-        need(self.dt > 0, "dt", "must be > 0")
-        need(self.max_cycles >= 1, "max_cycles", "must be >= 1")
         # With this, the body-frame speed constraint never admits flying backwards, so the
         # feasible set is exactly box ∩ annulus (docs/paper-notes.md §2); see
         # dynamics.project_body.
@@ -196,18 +290,6 @@ class UAVPursuitConfig:
         for entry in (SCENARIOS[self.scenario], EVADER_MODES[self.evader]):
             if entry.validate is not None:
                 entry.validate(self)
-        for name in ("uav_spawn_half_width", "target_spawn_half_width"):
-            need(getattr(self, name) >= 0, name, "must be >= 0")
-        for name in ("head_on_distance", "ring_radius", "reward_distance_scale"):
-            need(getattr(self, name) > 0, name, "must be > 0")
-        for name in ("safety_distance", "sep_penalty", "collision_penalty"):
-            need(getattr(self, name) >= 0, name, "must be >= 0")
-        need(self.collision_distance >= 0, "collision_distance", "must be >= 0")
-        need(self.obs_pos_scale > 0, "obs_pos_scale", "must be > 0")
-        need(self.obs_vel_scale > 0, "obs_vel_scale", "must be > 0")
-        need(self.separation_substeps >= 0, "separation_substeps", "must be >= 0")
-        need(self.render_size >= 16, "render_size", "must be >= 16")
-        need(self.render_view > 0, "render_view", "must be > 0")
 
     # ------------------------------------------------------------------------------------
     @property
@@ -274,7 +356,7 @@ class FieldDoc(NamedTuple):
     type: str
     default: Any
     section: str  # the ``# --- section ---`` comment above it
-    doc: str  # its attribute docstring, whitespace-normalised
+    doc: str  # its attribute docstring, whitespace-normalised, then its range (RANGES)
 
 
 @cache
@@ -301,5 +383,10 @@ def field_docs() -> tuple[FieldDoc, ...]:
                 section = t.strip("# -").split("(")[0].strip()
                 break
         docs[node.target.id] = (section, doc)
-    fields = dataclasses.fields(UAVPursuitConfig)
-    return tuple(FieldDoc(f.name, str(f.type), f.default, *docs.get(f.name, ("", ""))) for f in fields)
+    out = []
+    for f in dataclasses.fields(UAVPursuitConfig):
+        section, doc = docs.get(f.name, ("", ""))
+        if f.name in RANGES:
+            doc = f"{doc} Range: ``{RANGES[f.name]}``." if doc else f"Range: ``{RANGES[f.name]}``."
+        out.append(FieldDoc(f.name, str(f.type), f.default, section, doc))
+    return tuple(out)

@@ -9,6 +9,16 @@ loop over envs or UAVs. The physics is :mod:`uav_pursuit_env.dynamics`, the cost
 of :mod:`uav_pursuit_env.registry`. This module only wires them together. :mod:`.env`
 (PettingZoo, ``E = 1``) and :mod:`.vector` (SB3 VecEnv) are thin adapters over
 :class:`UAVPursuitCore`.
+
+Seeding: every env owns its generator (:mod:`uav_pursuit_env.seeding`): env ``i`` of a
+core seeded ``s`` is exactly the standalone env seeded ``s + i``, whatever evader mode or
+scenario, and a batch's episodes do not depend on each other.
+
+Inputs: actions, target actions and explicit states must hold real numbers only (Python
+ints and floats, NumPy integer and floating dtypes of any width), finite, of the right
+shape (:func:`real_array`); strings (numeric or not), booleans, complex numbers, ``None``
+and object arrays raise :class:`~uav_pursuit_env.errors.InputError` before anything
+changes.
 """
 
 from __future__ import annotations
@@ -18,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dynamics as dyn
-from .config import UAVPursuitConfig
-from .errors import ConfigError, InputError
+from .config import MAX_POSITION, UAVPursuitConfig
+from .errors import ConfigError, ConfigTypeError, InputError
+from .inputs import real_array
 from .kernel import observe_kernel, separation_taus, step_kernel, step_params, step_scratch
 from .observation import (
     NEIGHBOR_DIM,
@@ -31,8 +42,11 @@ from .observation import (
     target_observation,
 )
 from .registry import EVADER_MODES, SCENARIOS
+from .seeding import EnvGenerators, env_seeds
 
-__all__ = ["NEIGHBOR_DIM", "OWN_DIM", "StepResult", "UAVPursuitCore", "obs_dim", "state_dim", "target_obs_dim"]
+__all__ = [
+    "NEIGHBOR_DIM", "OWN_DIM", "StepResult", "UAVPursuitCore", "obs_dim", "real_array", "state_dim", "target_obs_dim",
+]
 
 _STATE_KEYS = ("uav_pos", "uav_vel", "target_pos", "target_vel")
 
@@ -44,22 +58,28 @@ class StepResult:
     terminated: np.ndarray  # (E,) bool
     truncated: np.ndarray  # (E,) bool
     target_reward: np.ndarray  # (E,) float64, the target agent's reward
+    cost: np.ndarray  # (E, N) float64, the safety cost of the step (UAVPursuitCore.step)
 
 
 class UAVPursuitCore:
     """``num_envs`` independent episodes of ``config.n_uavs`` UAVs and one target.
 
-    ``rng`` (a ``numpy.random.Generator``) is the only source of randomness; reseed with
-    :meth:`seed`. Inputs are validated before any state changes.
+    ``seed``: ``None`` (fresh entropy per env), an int ``s >= 0`` (env ``i`` seeded
+    ``s + i``) or a sequence of ``num_envs`` per-env seeds (:mod:`uav_pursuit_env.seeding`).
+    ``rngs`` (:class:`~uav_pursuit_env.seeding.EnvGenerators`, env ``i``'s generator is
+    ``rngs[i]``) is the only source of randomness; reseed with :meth:`seed` or
+    ``reset(seed=...)``. Inputs are validated before any state changes.
     """
 
     def __init__(self, config: UAVPursuitConfig | None = None, num_envs: int = 1, seed=None):
-        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        if isinstance(num_envs, bool | np.bool_) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise InputError(f"num_envs must be a positive int, got {num_envs!r}")
+        if config is not None and not isinstance(config, UAVPursuitConfig):
+            raise ConfigTypeError(f"config must be a UAVPursuitConfig or None, got {type(config).__name__}")
         self.cfg = cfg = config if config is not None else UAVPursuitConfig()
         self.E, self.N, self.K = int(num_envs), cfg.n_uavs, cfg.k
         E, N = self.E, self.N
-        self.rng = np.random.default_rng(seed)
+        self.rngs = EnvGenerators.from_seed(seed, E)
         self.obs_dim = obs_dim(cfg)
         self.pos = np.zeros((E, N, 2))
         self.vel = np.zeros((E, N, 2))
@@ -72,6 +92,8 @@ class UAVPursuitCore:
         self.collisions = np.zeros(E, dtype=np.int64)  # pair-steps below collision_distance
         self.clip = np.zeros((E, N))  # this step's |applied - requested| (body, m/s^2)
         self.clip_total = np.zeros((E, N))
+        self.safety_cost = np.zeros((E, N))  # this step's safety cost (StepResult.cost)
+        self.episode_cost = np.zeros((E, N))  # its sum over the episode
         self.accel = np.zeros((E, N, 2))  # applied acceleration, global frame
         self._iu = np.triu_indices(N, 1)
         self._taus = separation_taus(cfg)
@@ -85,8 +107,31 @@ class UAVPursuitCore:
         self.reset()
 
     # ---------------------------------------------------------------------------- seeding
-    def seed(self, seed=None) -> None:
-        self.rng = np.random.default_rng(seed)
+    def _seeds_for(self, seed, m: np.ndarray) -> list[int | None]:
+        """The new seeds of the envs where ``m`` is true: an int ``s`` gives env ``i`` the
+        seed ``s + i`` (its index in the batch, masked or not); a sequence holds one seed per
+        env of the batch (``num_envs`` entries; those of unmasked envs are not used) or one
+        per masked env, in order; ``None`` gives fresh entropy."""
+        idx = np.flatnonzero(m)
+        if seed is None or isinstance(seed, int | np.integer) or isinstance(seed, str | bytes):
+            per_env = env_seeds(seed, self.E)
+            return [per_env[i] for i in idx]
+        try:
+            n = len(seed)
+        except TypeError:
+            raise InputError(f"seed must be an int >= 0, a sequence of per-env seeds or None, got {seed!r}") from None
+        if n == self.E:
+            per_env = env_seeds(seed, self.E)
+            return [per_env[i] for i in idx]
+        if n == len(idx):
+            return env_seeds(seed, n)
+        raise InputError(f"seed: need {self.E} per-env seeds (or one per masked env, {len(idx)}), got {n}")
+
+    def seed(self, seed=None, mask=None) -> None:
+        """New generators for the envs where ``mask`` is true (all by default): ``seed`` as
+        in the constructor (an int ``s``: env ``i`` gets ``s + i``), or one seed per masked env."""
+        m = self._all(mask)
+        self.rngs.reseed(self._seeds_for(seed, m), m)
 
     # ---------------------------------------------------------------------------- reset
     def _all(self, mask) -> np.ndarray:
@@ -108,7 +153,7 @@ class UAVPursuitCore:
             raise InputError(f"unknown {what} keys {unknown}; valid: {sorted(_STATE_KEYS)}")
         out = {}
         for key, shape in zip(_STATE_KEYS, ((N, 2), (N, 2), (2,), (2,))):
-            val = np.asarray(state.get(key, np.zeros(2)), dtype=np.float64)
+            val = real_array(state.get(key, np.zeros(2)), f"{what}[{key!r}]")
             if broadcast and val.shape == shape or key not in state:
                 val = np.broadcast_to(val, (n, *shape))
             if val.shape != (n, *shape):
@@ -116,6 +161,8 @@ class UAVPursuitCore:
                 raise InputError(f"{what}[{key!r}] must have shape {allowed}, got {val.shape}")
             if not np.all(np.isfinite(val)):
                 raise InputError(f"{what}[{key!r}] must be finite")
+            if key.endswith("_pos") and np.any(np.abs(val) > MAX_POSITION):
+                raise InputError(f"{what}[{key!r}]: coordinates must lie in [-{MAX_POSITION:g}, {MAX_POSITION:g}] m")
             out[key] = val
         s = np.linalg.norm(out["uav_vel"], axis=-1)
         tol = dyn.SPEED_RTOL * cfg.v_max
@@ -133,22 +180,33 @@ class UAVPursuitCore:
         """
         return self._check_state_arrays(state, self.E, True, "state")
 
-    def sample_scenario(self, n: int) -> dict:
-        """Draw ``n`` initial states of ``config.scenario`` from ``self.rng`` (the registered
-        function, see :mod:`uav_pursuit_env.registry`); its output is validated."""
-        st = self._scenario.sample(self.rng, self.cfg, n)
+    def sample_scenario(self, mask=None) -> dict:
+        """Draw initial states of ``config.scenario`` for the envs where ``mask`` is true
+        (all by default), each from its env's generator (the registered function, see
+        :mod:`uav_pursuit_env.registry`; this advances those generators); its output is
+        validated. Returns arrays with one row per selected env."""
+        m = self._all(mask)
+        rngs = self.rngs[m]
+        st = self._scenario.sample(rngs, self.cfg)
         try:
-            return self._check_state_arrays(st, n, False, "state")
+            return self._check_state_arrays(st, len(rngs), False, "state")
         except InputError as err:
             raise ConfigError(f"scenario {self.cfg.scenario!r} returned a bad state: {err}") from None
 
-    def reset(self, mask=None, state: dict | None = None) -> np.ndarray:
-        """Start new episodes where ``mask`` is true (all by default); return all obs."""
+    def reset(self, mask=None, state: dict | None = None, seed=None) -> np.ndarray:
+        """Start new episodes where ``mask`` is true (all by default); return all obs.
+
+        ``seed`` (optional) first reseeds the masked envs' generators (see :meth:`seed`);
+        ``state`` (optional, :meth:`check_state`) replaces the scenario's draw. Everything
+        is validated before anything changes."""
         m = self._all(mask)
-        if state is not None:
-            st = {k: v[m] for k, v in self.check_state(state).items()}
-        else:
-            st = self.sample_scenario(int(m.sum()))
+        seeds = self._seeds_for(seed, m) if seed is not None else None
+        given = self.check_state(state) if state is not None else None
+        if seeds is not None:
+            self.rngs.reseed(seeds, m)
+        if not m.any():
+            return self.observe()
+        st = {k: v[m] for k, v in given.items()} if given is not None else self.sample_scenario(m)
         self.pos[m], self.vel[m] = st["uav_pos"], st["uav_vel"]
         self.tpos[m], self.tvel[m] = st["target_pos"], st["target_vel"]
         self.steps[m] = 0
@@ -156,6 +214,8 @@ class UAVPursuitCore:
         self.collisions[m] = 0
         self.clip[m] = 0.0
         self.clip_total[m] = 0.0
+        self.safety_cost[m] = 0.0
+        self.episode_cost[m] = 0.0
         self.accel[m] = 0.0
         self._update_dist()
         if self.N > 1:
@@ -177,7 +237,8 @@ class UAVPursuitCore:
         self._dist[:, j, i] = d
 
     def check_actions(self, actions) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.float64)
+        """``actions`` as float64 ``(E, N, 2)``, validated (:func:`real_array`, shape, finite)."""
+        a = real_array(actions, "actions")
         if a.shape != (self.E, self.N, 2):
             raise InputError(f"actions must have shape {(self.E, self.N, 2)}, got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -187,7 +248,7 @@ class UAVPursuitCore:
     def check_target_actions(self, target_actions) -> np.ndarray:
         if target_actions is None:
             raise InputError("evader='agent' needs target actions of shape (E, 2)")
-        a = np.asarray(target_actions, dtype=np.float64)
+        a = real_array(target_actions, "target actions")
         if a.shape != (self.E, 2):
             raise InputError(f"target actions must have shape {(self.E, 2)}, got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -201,7 +262,7 @@ class UAVPursuitCore:
         mode = self._evader
         if mode.velocity is None:
             raise InputError(f"evader {mode.name!r} is computed inside the step kernel")
-        w = np.asarray(mode.velocity(self, self.rng, target_actions), dtype=np.float64)
+        w = np.asarray(mode.velocity(self, self.rngs, target_actions), dtype=np.float64)
         if w.shape != (self.E, 2):
             raise ConfigError(f"evader {mode.name!r} returned a velocity of shape {w.shape}, need {(self.E, 2)}")
         if not np.all(w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1] <= (self.cfg.w_max * (1 + dyn.SPEED_RTOL)) ** 2):
@@ -213,8 +274,15 @@ class UAVPursuitCore:
         """Advance every env by ``dt``. ``actions``: (E, N, 2) normalised body commands.
 
         Out-of-range actions are clipped to ``[-1, 1]`` (Box semantics), mapped to the
-        acceleration box and projected onto the feasible set. NaN/inf or a wrong shape
-        raise ``ValueError`` before anything changes. Finished envs are not reset here.
+        acceleration box and projected onto the feasible set. NaN/inf, values that are not
+        real numbers or a wrong shape raise ``InputError`` (a ``ValueError``) before anything
+        changes. Finished envs are not reset here.
+
+        The result's ``cost`` ``(E, N)`` is the step's safety cost per UAV (the
+        Safety-Gymnasium convention): ``1.0`` if the UAV came within ``collision_distance``
+        of another UAV at any instant of the step (the exact in-step minimum separation,
+        the test the collision penalty uses), else ``0.0``; :meth:`metrics`'
+        ``episode_cost`` is its sum over the episode.
         """
         cfg, mode = self.cfg, self._evader
         a = self.check_actions(actions)
@@ -223,16 +291,20 @@ class UAVPursuitCore:
         rewards = np.empty((self.E, self.N))
         target_reward = np.empty(self.E)
         collided = np.zeros(self.E, dtype=bool)
+        hit = np.empty((self.E, self.N), dtype=np.int64)
         obs = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)
         step_kernel(
             self.pos, self.vel, self.tpos, self.tvel, a, w_given, mode.kernel, self._prm, self._lim, self._taus,
             self.K, self.cost, self.min_sep, self.collisions, self.clip, self.clip_total, self.accel, self._dist,
-            rewards, target_reward, collided, obs, self._fscratch, self._iscratch,
+            rewards, target_reward, collided, hit, obs, self._fscratch, self._iscratch,
         )
         self.steps += 1
+        cost = hit.astype(np.float64)
+        self.safety_cost[:] = cost
+        self.episode_cost += cost
         terminated = collided & cfg.terminate_on_collision
         truncated = (self.steps >= cfg.max_cycles) & ~terminated
-        return StepResult(obs, rewards, terminated, truncated, target_reward)
+        return StepResult(obs, rewards, terminated, truncated, target_reward, cost)
 
     # ---------------------------------------------------------------------------- views
     def observe(self) -> np.ndarray:
@@ -257,7 +329,10 @@ class UAVPursuitCore:
         closest inter-UAV distance so far (the exact in-step minimum, not only step
         boundaries), m, inf for one UAV; ``collisions`` (E,): UAV pairs below
         ``collision_distance``, summed over steps; ``clip`` (E, N): this step's
-        ``|applied - requested|`` body acceleration, m/s²; ``clip_total`` (E, N): its sum.
+        ``|applied - requested|`` body acceleration, m/s²; ``clip_total`` (E, N): its sum;
+        ``cost`` (E, N): this step's safety cost (:meth:`step`; 0 after a reset);
+        ``episode_cost`` (E, N): its sum over the episode (the number of steps in which the
+        UAV came within ``collision_distance`` of another); ``steps`` (E,): steps so far.
         """
         elapsed = np.maximum(self.steps, 1)[:, None] * self.cfg.dt
         return {
@@ -267,5 +342,7 @@ class UAVPursuitCore:
             "collisions": self.collisions.copy(),
             "clip": self.clip.copy(),
             "clip_total": self.clip_total.copy(),
+            "cost": self.safety_cost.copy(),
+            "episode_cost": self.episode_cost.copy(),
             "steps": self.steps.copy(),
         }

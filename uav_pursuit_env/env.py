@@ -32,8 +32,10 @@ expect. The command is then projected onto the feasible set of the step (turn ra
 eq. 7, and the speed band after the step, eq. 6; see :mod:`uav_pursuit_env.dynamics`):
 the lateral part is clipped first, then the longitudinal part. The acceleration actually
 applied (global frame, m/s²) is ``infos[agent]["accel"]`` and the size of the correction
-``infos[agent]["clip"]``. NaN/inf, a wrong shape, a missing or unknown agent key raise
-``ValueError`` and leave the env unchanged.
+``infos[agent]["clip"]``. An action must hold real numbers (Python ints and floats, NumPy
+integer and floating dtypes of any width); strings (numeric ones too), booleans, complex
+numbers, ``None``, NaN/inf, a wrong shape, a missing or unknown agent key raise
+``InputError`` (a ``ValueError``) and leave the env unchanged.
 
 The ``target`` agent (``evader="agent"``) commands its velocity in the global frame:
 ``w = w_max * a`` with ``a`` clipped to the unit disc.
@@ -58,12 +60,22 @@ exact minimum over the step (bracketed at ``separation_substeps`` inner instants
 refined by Newton's method on the quartic ``|d(t)|^2``). The target
 agent receives the mean tracking term with a plus sign.
 
+Safety cost
+-----------
+``infos[agent]["cost"]`` is the step's safety cost, the Safety-Gymnasium convention (a
+non-negative float per agent per step, to be kept below a budget by constrained RL):
+``1.0`` if the UAV came within ``collision_distance`` of another UAV at any instant of the
+step (the exact in-step minimum separation, the same test as the collision penalty),
+else ``0.0``; ``0.0`` after ``reset`` and always for the ``target`` agent.
+``infos[agent]["episode_cost"]`` is its sum over the episode so far, the number of steps
+the UAV spent in a collision (the core's metric ``episode_cost``).
+
 Metrics (``infos``, every step; computed independently of the reward)
 ---------------------------------------------------------------------
 ``tracking_cost`` (∫|y-z|² dt, eq. 1, m²·s, per UAV), ``rms_distance`` (m),
 ``min_separation`` (closest inter-UAV distance so far, m), ``collisions`` (UAV pairs
 below ``collision_distance``, summed over steps), ``clip`` and ``clip_total``
-(m/s²), ``accel`` (applied acceleration), ``step``.
+(m/s²), ``accel`` (applied acceleration), ``cost`` and ``episode_cost`` (above), ``step``.
 
 Arguments
 ---------
@@ -84,9 +96,11 @@ Scenarios (``scenario``; :data:`uav_pursuit_env.registry.SCENARIOS`):
 
 @SCENARIOS@
 
-``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
+``reset(seed=None, options=None)``: ``seed`` (an int ``>= 0``) fixes the episode: its
+initial state and every random draw of its evader come from ``default_rng(seed)``
+(:mod:`uav_pursuit_env.seeding`); ``options={"state": {"uav_pos": (N, 2), "uav_vel":
 (N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds
-must lie in ``[v_min, v_max]``); other option keys are ignored.
+must lie in ``[v_min, v_max]``, coordinates within ±1e9 m); other option keys are ignored.
 
 Episode end
 -----------
@@ -110,7 +124,8 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from . import observation as ob
 from .config import UAVPursuitConfig, field_docs, resolve_config
-from .core import UAVPursuitCore
+from .core import UAVPursuitCore, real_array
+from .errors import InputError
 from .observation import observation_space  # noqa: F401  (kept here for callers that look it up on env)
 from .registry import EVADER_MODES, SCENARIOS
 
@@ -153,7 +168,7 @@ class UAVPursuitParallelEnv(ParallelEnv):
     def __init__(self, config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
         self.config = cfg = resolve_config(config, **overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise InputError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.core = UAVPursuitCore(cfg, num_envs=1)
         self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
@@ -186,13 +201,9 @@ class UAVPursuitParallelEnv(ParallelEnv):
         state = None
         if options is not None:
             if not isinstance(options, dict):
-                raise ValueError(f"options must be a dict or None, got {type(options)}")
+                raise InputError(f"options must be a dict or None, got {type(options)}")
             state = options.get("state")
-            if state is not None:
-                self.core.check_state(state)  # validate before reseeding anything
-        if seed is not None:
-            self.core.seed(seed)
-        obs = self.core.reset(state=state)
+        obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         self.agents = self.possible_agents[:]
         self._trail = [self._positions()]
         return self._obs_dict(obs), self._info_dict()
@@ -222,11 +233,11 @@ class UAVPursuitParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _check_actions(self, actions):
         if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict agent -> action, got {type(actions)}")
+            raise InputError(f"actions must be a dict agent -> action, got {type(actions)}")
         missing = [ag for ag in self.agents if ag not in actions]
         unknown = [ag for ag in actions if ag not in self.agents]
         if missing or unknown:
-            raise ValueError(f"actions: missing agents {missing}, unknown agents {unknown}")
+            raise InputError(f"actions: missing agents {missing}, unknown agents {unknown}")
         arr = np.empty((1, self.config.n_uavs, 2))
         for i, ag in enumerate(self.uav_agents):
             arr[0, i] = self._one_action(ag, actions[ag])
@@ -236,11 +247,11 @@ class UAVPursuitParallelEnv(ParallelEnv):
 
     @staticmethod
     def _one_action(agent, act) -> np.ndarray:
-        x = np.asarray(act, dtype=np.float64)
+        x = real_array(act, f"action of {agent!r}")
         if x.shape != (2,):
-            raise ValueError(f"action of {agent!r} must have shape (2,), got {x.shape}")
+            raise InputError(f"action of {agent!r} must have shape (2,), got {x.shape}")
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"action of {agent!r} must be finite, got {x}")
+            raise InputError(f"action of {agent!r} must be finite, got {x}")
         return x
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -259,6 +270,8 @@ class UAVPursuitParallelEnv(ParallelEnv):
                 "accel": self.core.accel[0, i].copy(),
                 "clip": float(m["clip"][0, i]),
                 "clip_total": float(m["clip_total"][0, i]),
+                "cost": float(m["cost"][0, i]),
+                "episode_cost": float(m["episode_cost"][0, i]),
                 "tracking_cost": float(m["tracking_cost"][0, i]),
                 "rms_distance": float(m["rms_distance"][0, i]),
                 "min_separation": ms,
@@ -267,6 +280,8 @@ class UAVPursuitParallelEnv(ParallelEnv):
             }
         if self.config.agent_target:
             infos[TARGET] = {
+                "cost": 0.0,
+                "episode_cost": 0.0,
                 "tracking_cost": float(m["tracking_cost"][0].mean()),
                 "min_separation": ms,
                 "collisions": coll,

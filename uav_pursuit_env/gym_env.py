@@ -31,8 +31,12 @@ and velocity in the body frame, own speed, own heading; no neighbour slots with 
 action ``Box(-1, 1, (2,), float32)``, reward ``-mean_step |y - z|^2 /
 reward_distance_scale^2``, truncation after ``max_cycles`` steps. ``info`` holds the episode
 metrics so far (``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``, ``accel``,
-``step``). The id fixes ``n_uavs=1`` and the evader as keyword overrides, so they take
-precedence over a ``config`` object; other config fields are keywords of ``gym.make``.
+``cost`` and ``episode_cost`` (the Safety-Gymnasium safety cost of :mod:`uav_pursuit_env.env`;
+always 0 with one UAV), ``step``). ``reset(seed=s)`` seeds the episode's generator
+(initial state and evader), as the PettingZoo env does; actions must hold real numbers
+(strings, booleans, complex numbers, NaN/inf raise ``InputError``). The id fixes
+``n_uavs=1`` and the evader as keyword overrides, so they take precedence over a ``config``
+object; other config fields are keywords of ``gym.make``.
 ``reset(seed=..., options={"state": {...}})`` starts from an explicit state, as in the
 PettingZoo env.
 """
@@ -47,6 +51,7 @@ from gymnasium import spaces
 
 from .config import UAVPursuitConfig, resolve_config
 from .errors import ConfigError, InputError
+from .inputs import real_array
 from .observation import observation_space
 
 # This module is imported by ``import uav_pursuit_env`` (for the registration), so it keeps
@@ -117,12 +122,8 @@ class UAVTrackEnv(gym.Env):
             if not isinstance(options, dict):
                 raise InputError(f"options must be a dict or None, got {type(options)}")
             state = options.get("state")
-            if state is not None:
-                self.core.check_state(state)  # validate before reseeding anything
+        obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         super().reset(seed=seed)
-        if seed is not None:
-            self.core.seed(seed)
-        obs = self.core.reset(state=state)
         self._started, self._finished = True, False
         self._trail = [self._positions()]
         return obs[0, 0], self._info()
@@ -132,7 +133,7 @@ class UAVTrackEnv(gym.Env):
             raise RuntimeError("step() before reset(); call reset() first")
         if self._finished:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = np.asarray(action, dtype=np.float64)
+        a = real_array(action, "action")
         if a.shape != (2,):
             raise InputError(f"action must have shape (2,), got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -152,6 +153,8 @@ class UAVTrackEnv(gym.Env):
             "rms_distance": float(m["rms_distance"][0, 0]),
             "clip": float(m["clip"][0, 0]),
             "clip_total": float(m["clip_total"][0, 0]),
+            "cost": float(m["cost"][0, 0]),
+            "episode_cost": float(m["episode_cost"][0, 0]),
             "accel": self.core.accel[0, 0].copy(),
             "step": int(m["steps"][0]),
         }

@@ -18,14 +18,20 @@ passed to :meth:`step` is applied; no step is spent on resets. This is what
 for the same sub-envs.
 
 ``infos`` holds, every step and for every sub-env (mask ``"_<key>"`` all true), the
-episode metrics so far: ``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``
-(per UAV), ``min_separation``, ``collisions`` (its copy's), ``step``.
+episode metrics so far: ``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``,
+``cost`` (the step's safety cost, Safety-Gymnasium convention, see :mod:`uav_pursuit_env.env`)
+and ``episode_cost`` (its sum over the episode) per UAV, ``min_separation``,
+``collisions`` (its copy's), ``step``.
 
 With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
 observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
 
-Seeding: ``reset(seed=s)`` reseeds the core's one generator (one int seeds the batch).
-Bad actions (wrong shape, NaN/inf) raise ``InputError`` before anything changes.
+Seeding (:mod:`uav_pursuit_env.seeding`): every copy owns its generator. ``reset(seed=s)``
+(an int ``>= 0``) seeds copy ``e`` with ``s + e``, so with one UAV per copy (the registered
+ids) sub-env ``i`` is exactly ``UAVTrackEnv`` reset with ``seed=s + i`` (Gymnasium's
+convention); ``reset(seed=[s_0, …])`` gives one seed per copy. The constructor's ``seed``
+is used by the first ``reset()`` that is given none. Bad actions (wrong shape,
+NaN/inf, values that are not real numbers) raise ``InputError`` before anything changes.
 """
 
 from __future__ import annotations
@@ -42,8 +48,9 @@ from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore
 from .errors import ConfigError, InputError
 from .gym_env import uav_observation_space
+from .inputs import real_array
 
-_PER_UAV = ("tracking_cost", "rms_distance", "clip", "clip_total")
+_PER_UAV = ("tracking_cost", "rms_distance", "clip", "clip_total", "cost", "episode_cost")
 _PER_ENV = ("min_separation", "collisions")
 
 
@@ -68,6 +75,7 @@ class UAVPursuitVectorEnv(VectorEnv):
             raise ConfigError("evader: 'agent' needs a target_policy(obs) -> actions callable")
         self.target_policy = target_policy
         self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+        self._first_seed = seed  # the first reset() without a seed uses it (as reset(seed=seed))
         self.n_envs, self.n_uavs = self.core.E, self.core.N
         self.num_envs = self.n_envs * self.n_uavs
         self.render_mode = None
@@ -79,23 +87,20 @@ class UAVPursuitVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start new episodes in every sub-env; ``options={"state": ...}`` as in the env."""
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
-            raise InputError(f"seed must be one int (it seeds the whole batch) or None, got {seed!r}")
         state = None
         if options is not None:
             if not isinstance(options, dict):
                 raise InputError(f"options must be a dict or None, got {type(options)}")
             state = options.get("state")
-            if state is not None:
-                self.core.check_state(state)  # validate before reseeding anything
-        super().reset(seed=seed)
-        if seed is not None:
-            self.core.seed(int(seed))
-        obs = self.core.reset(state=state)
+        if seed is None:
+            seed, self._first_seed = self._first_seed, None
+        obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
+        self._first_seed = None
+        super().reset(seed=seed if isinstance(seed, int | np.integer) else None)
         return obs.reshape(self.num_envs, -1), self._infos()
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_array(actions, "actions")
         if a.shape != (self.num_envs, 2):
             raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         if not np.all(np.isfinite(a)):

@@ -277,11 +277,14 @@ def integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim):  # pragma: no 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_kernel(
     pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, taus, K,
-    cost, min_sep, collisions, clip, clip_total, accel, dist, rew, target_reward, collided, obs, fscratch, iscratch,
+    cost, min_sep, collisions, clip, clip_total, accel, dist, rew, target_reward, collided, uav_hit, obs,
+    fscratch, iscratch,
 ):  # pragma: no cover - compiled
     """One step of every env: state ``pos, vel (E, N, 2)``, ``tpos, tvel (E, 2)`` and the
-    metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``
-    and ``obs (E, N, D)`` are written; ``fscratch``, ``iscratch``: :func:`step_scratch`."""
+    metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``,
+    ``uav_hit (E, N)`` (1 for a UAV within ``collision_distance`` of another at some instant
+    of the step, the flag the collision penalty uses, else 0) and ``obs (E, N, D)`` are
+    written; ``fscratch``, ``iscratch``: :func:`step_scratch`."""
     E = pos.shape[0]
     ux, uy, step_cost, pair_min = fscratch[0], fscratch[1], fscratch[2], fscratch[3:]
     order, hit = iscratch[0], iscratch[1]
@@ -295,6 +298,8 @@ def step_kernel(
         collisions[e] += n_hit
         collided[e] = n_hit > 0
         rewards(e, step_cost, pair_min, hit, prm, rew, target_reward)
+        for i in range(hit.shape[0]):
+            uav_hit[e, i] = hit[i]
         integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim)
         write_observation(e, pos, vel, tpos, tvel, dist, K, inv_pos, inv_vel, prm[PRM_SENSING_RANGE], order, obs)
 

@@ -8,23 +8,30 @@ the built-in entries live in :mod:`uav_pursuit_env.scenarios` and
 
 Adding a scenario
 -----------------
-One function ``(rng, cfg, n) -> state``, registered by name::
+One function ``(rngs, cfg) -> state`` drawing the initial states of ``n = len(rngs)`` envs,
+registered by name::
 
     import numpy as np
     from uav_pursuit_env.registry import register_scenario
     from uav_pursuit_env.errors import require
 
     @register_scenario("line", validate=lambda cfg: require(cfg, cfg.n_uavs >= 2, "n_uavs", "line needs >= 2"))
-    def line(rng, cfg, n):
-        \"\"\"UAVs abreast on the x axis 100 m apart, heading +y; target 1 km ahead.\"\"\"
-        N = cfg.n_uavs
+    def line(rngs, cfg):
+        \"\"\"UAVs abreast on the x axis 100 m apart, heading +y; the target 1 km ahead, its
+        x offset uniform in ±200 m.\"\"\"
+        n, N = len(rngs), cfg.n_uavs
         x = 100.0 * (np.arange(N) - 0.5 * (N - 1))
         pos = np.broadcast_to(np.stack((x, np.zeros(N)), -1), (n, N, 2)).copy()
         vel = np.broadcast_to(np.array([0.0, cfg.init_speed]), (n, N, 2)).copy()
-        return {"uav_pos": pos, "uav_vel": vel, "target_pos": np.tile([0.0, 1000.0], (n, 1))}
+        tx = rngs.uniform(-200.0, 200.0)  # (n,): one draw from each env's generator
+        return {"uav_pos": pos, "uav_vel": vel, "target_pos": np.stack((tx, np.full(n, 1000.0)), -1)}
 
-* ``rng`` is the core's ``numpy.random.Generator``: draw every random number from it, in
-  a fixed order (seeded episodes are then reproducible);
+* ``rngs`` is an :class:`~uav_pursuit_env.seeding.EnvGenerators`: the generators of the
+  envs being reset, one ``numpy.random.Generator`` per env (``rngs[k]``), with batched
+  draws (``rngs.uniform(low, high, shape)`` -> ``(n, *shape)``, row ``k`` from env ``k``'s
+  generator). Draw env ``k``'s random numbers from ``rngs[k]`` only (or through the
+  batched draws), in a fixed order: env ``k``'s state is then a function of its own seed,
+  whatever batch it is drawn in (:mod:`uav_pursuit_env.seeding`);
 * return float arrays ``uav_pos``, ``uav_vel`` ``(n, N, 2)`` and ``target_pos`` ``(n, 2)``,
   optionally ``target_vel`` ``(n, 2)`` (default 0); the core checks shapes, finiteness and
   the speed limits and names the scenario in its error;
@@ -34,24 +41,26 @@ One function ``(rng, cfg, n) -> state``, registered by name::
 * the docstring's first paragraph is the scenario's entry in the env's doc page.
 
 A built-in scenario goes into :mod:`uav_pursuit_env.scenarios`; its test draws a few
-states through ``UAVPursuitCore(cfg.replace(scenario=name)).sample_scenario(n)`` and checks
-the geometry it promises. Nothing else changes: config validation, the core and the docs
-read the table.
+states through ``UAVPursuitCore(cfg.replace(scenario=name), num_envs=n, seed=0).sample_scenario()``
+and checks the geometry it promises. Nothing else changes: config validation, the core and
+the docs read the table.
 
 Adding an evader mode
 ---------------------
-One function ``(core, rng, target_actions) -> w``, the target's velocity ``(E, 2)`` for the
+One function ``(core, rngs, target_actions) -> w``, the target's velocity ``(E, 2)`` for the
 coming step (global frame, m/s, ``|w| <= w_max``), registered by name::
 
     @register_evader("circle")
-    def circle(core, rng, target_actions):
+    def circle(core, rngs, target_actions):
         \"\"\"Drives a circle at ``w_max``, one full turn per episode.\"\"\"
         th = 2 * np.pi * core.steps / core.cfg.max_cycles
         return core.cfg.w_max * np.stack((np.cos(th), np.sin(th)), axis=-1)
 
 ``core`` is the :class:`~uav_pursuit_env.core.UAVPursuitCore` *before* the step (read
 ``cfg``, ``E``, ``N``, ``steps``, ``pos``, ``vel``, ``tpos``, ``tvel``; do not write);
-``rng`` its generator; ``target_actions`` the validated ``(E, 2)`` actions of the
+``rngs`` its :class:`~uav_pursuit_env.seeding.EnvGenerators` (``rngs[e]`` is env ``e``'s
+generator: draw env ``e``'s numbers from it only, e.g. ``rngs.uniform(0, 2 * np.pi)`` for
+one angle per env); ``target_actions`` the validated ``(E, 2)`` actions of the
 ``target`` agent when the mode is registered with ``agent=True`` (the env then adds that
 agent), else ``None``. The core checks the shape and ``|w| <= w_max``. The velocity is
 held for the step; the UAVs' commands of the same step are not available to it — the
@@ -73,9 +82,10 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .config import UAVPursuitConfig
     from .core import UAVPursuitCore
+    from .seeding import EnvGenerators
 
-ScenarioFn = Callable[["np.random.Generator", "UAVPursuitConfig", int], dict]
-EvaderFn = Callable[["UAVPursuitCore", "np.random.Generator", "np.ndarray | None"], "np.ndarray"]
+ScenarioFn = Callable[["EnvGenerators", "UAVPursuitConfig"], dict]
+EvaderFn = Callable[["UAVPursuitCore", "EnvGenerators", "np.ndarray | None"], "np.ndarray"]
 Validator = Callable[["UAVPursuitConfig"], None]
 
 # How the step kernel obtains the target's velocity (compile-time constants of the kernel).
@@ -160,7 +170,7 @@ EVADER_MODES: Registry[EvaderMode] = Registry("evader mode")
 
 
 def register_scenario(name: str, *, validate: Validator | None = None) -> Callable[[ScenarioFn], ScenarioFn]:
-    """Decorator: register ``fn(rng, cfg, n) -> state`` as scenario ``name`` (see the
+    """Decorator: register ``fn(rngs, cfg) -> state`` as scenario ``name`` (see the
     module docstring); ``validate(cfg)`` raises ``ConfigError`` for configs it cannot serve."""
 
     def deco(fn: ScenarioFn) -> ScenarioFn:
@@ -173,7 +183,7 @@ def register_scenario(name: str, *, validate: Validator | None = None) -> Callab
 def register_evader(
     name: str, *, agent: bool = False, validate: Validator | None = None
 ) -> Callable[[EvaderFn], EvaderFn]:
-    """Decorator: register ``fn(core, rng, target_actions) -> w (E, 2)`` as evader mode
+    """Decorator: register ``fn(core, rngs, target_actions) -> w (E, 2)`` as evader mode
     ``name`` (see the module docstring); ``agent=True`` makes the target a learning agent."""
 
     def deco(fn: EvaderFn) -> EvaderFn:

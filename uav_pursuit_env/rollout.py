@@ -1,10 +1,18 @@
 """Seeded, batched evaluation rollouts shared by the baseline experiments and ``compare``.
 
-A *suite* is a list of integer seeds. Seed ``s`` fixes episode ``s``'s initial state
-(the config's scenario drawn from ``numpy.random.default_rng(s)``), independently of
-the batch it runs in; the evader's randomness (``random_heading``) comes from one
-generator seeded with ``evader_seed`` and is the same for every policy run on the same
-suite. So every policy faces exactly the same scenarios.
+A *suite* is a list of integer seeds. The episode of seed ``s`` is a function of ``s``
+alone (and of the policy): it runs with its own generator ``numpy.random.default_rng(s)``,
+which draws its initial state (the config's scenario) and then every random number of its
+evader (``random_heading``), exactly as the standalone env ``reset(seed=s)`` does
+(:mod:`uav_pursuit_env.seeding`). So it does not depend on the other seeds of the suite or
+on their order, and every policy run on the same suite faces exactly the same scenarios
+and, for a policy-independent evader, the same evader draws.
+
+``evader_seed`` (the key of the bundled suite files, and the argument of
+:func:`rollout`) is **deprecated and ignored**: it used to seed one generator shared by
+the whole batch, which made an episode's evader depend on the batch it ran in. It is still
+accepted so old suite files and callers keep working; passing it warns
+(``DeprecationWarning``).
 
 A *policy* maps a batch of observations ``(E, N, D)`` to actions ``(E, N, 2)``.
 """
@@ -12,6 +20,7 @@ A *policy* maps a batch of observations ``(E, N, D)`` to actions ``(E, N, 2)``.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -19,18 +28,29 @@ import numpy as np
 
 from .config import UAVPursuitConfig
 from .core import UAVPursuitCore
+from .errors import InputError
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
+def _suite_seeds(seeds: Sequence[int]) -> list[int]:
+    if isinstance(seeds, str | bytes) or not isinstance(seeds, Sequence | np.ndarray):
+        raise InputError(f"the suite's seeds must be a sequence of ints, got {seeds!r}")
+    out = list(seeds)
+    if not out:
+        raise InputError("the suite needs at least one seed")
+    for s in out:
+        if isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or s < 0:
+            raise InputError(f"the suite's seeds must be ints >= 0, got {s!r}")
+    return [int(s) for s in out]
+
+
 def suite_initial_states(cfg: UAVPursuitConfig, seeds: Sequence[int]) -> dict:
-    """Initial states ``(E, …)`` for the suite: episode ``k`` from ``default_rng(seeds[k])``."""
-    probe = UAVPursuitCore(cfg, num_envs=1)
-    parts = []
-    for s in seeds:
-        probe.seed(int(s))
-        parts.append(probe.sample_scenario(1))
-    return {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
+    """Initial states ``(E, …)`` for the suite: episode ``k``'s from ``default_rng(seeds[k])``
+    (what ``reset(seed=seeds[k])`` of a standalone env gives)."""
+    core = UAVPursuitCore(cfg, num_envs=len(_suite_seeds(seeds)), seed=_suite_seeds(seeds))
+    return {"uav_pos": core.pos.copy(), "uav_vel": core.vel.copy(), "target_pos": core.tpos.copy(),
+            "target_vel": core.tvel.copy()}
 
 
 @dataclass
@@ -44,6 +64,7 @@ class RolloutResult:
     returns: np.ndarray  # mean over UAVs of the summed reward
     decision_time: float  # seconds of policy compute per UAV decision
     seeds: list = field(default_factory=list)
+    episode_cost: np.ndarray | None = None  # mean over UAVs of the episode's safety cost (steps in collision)
     uav_pos: np.ndarray | None = None  # (T+1, E, N, 2)
     uav_vel: np.ndarray | None = None  # (T+1, E, N, 2)
     target_pos: np.ndarray | None = None  # (T+1, E, 2)
@@ -71,17 +92,27 @@ def rollout(
     cfg: UAVPursuitConfig,
     policy: Policy,
     seeds: Sequence[int],
-    evader_seed: int = 0,
+    evader_seed: int | None = None,
     record: bool = False,
     progress: bool = False,
     desc: str = "rollout",
 ) -> RolloutResult:
-    """Run ``policy`` for one full episode per seed, all envs batched in one core."""
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("the suite needs at least one seed")
-    core = UAVPursuitCore(cfg, num_envs=len(seeds), seed=evader_seed)
-    obs = core.reset(state=suite_initial_states(cfg, seeds))
+    """Run ``policy`` for one full episode per seed, all envs batched in one core.
+
+    Episode ``k`` runs with its own generator seeded ``seeds[k]`` (initial state and
+    evader), so its result is that of the standalone env seeded ``seeds[k]`` and does not
+    depend on the other seeds (module docstring). ``evader_seed`` is deprecated and
+    ignored (it warns)."""
+    seeds = _suite_seeds(seeds)
+    if evader_seed is not None:
+        warnings.warn(
+            "rollout(evader_seed=...) is ignored: each episode's evader now draws from the generator of its own "
+            "seed (see uav_pursuit_env.rollout); drop the argument and the suite's 'evader_seed' key",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+    core = UAVPursuitCore(cfg, num_envs=len(seeds), seed=seeds)
+    obs = core.observe()  # the constructor reset every env from its own generator
     E, N = core.E, core.N
     returns = np.zeros((E, N))
     traj_p, traj_v, traj_t = [core.pos.copy()], [core.vel.copy()], [core.tpos.copy()]
@@ -124,6 +155,7 @@ def rollout(
         returns=returns.mean(-1),
         decision_time=t_policy / max(1, core.steps.max() * E * N),
         seeds=seeds,
+        episode_cost=m["episode_cost"].mean(-1),
         uav_pos=np.stack(traj_p) if record else None,
         uav_vel=np.stack(traj_v) if record else None,
         target_pos=np.stack(traj_t) if record else None,

@@ -1,8 +1,9 @@
-"""The built-in scenarios: initial-state generators ``(rng, cfg, n) -> state``.
+"""The built-in scenarios: initial-state generators ``(rngs, cfg) -> state``.
 
 Each is registered in :data:`uav_pursuit_env.registry.SCENARIOS` (how to add one: see
-:mod:`uav_pursuit_env.registry`). Every random number comes from ``rng`` in a fixed
-order, so a seed fixes the episode.
+:mod:`uav_pursuit_env.registry`). Env ``k``'s random numbers come from its own generator
+``rngs[k]`` in a fixed order (the batched draws of
+:class:`~uav_pursuit_env.seeding.EnvGenerators`), so an env's seed fixes its episode.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from .registry import register_scenario
 
 if TYPE_CHECKING:  # pragma: no cover
     from .config import UAVPursuitConfig
+    from .seeding import EnvGenerators
 
 
 def _state(cfg: UAVPursuitConfig, pos, phi, tpos) -> dict:
@@ -26,13 +28,13 @@ def _state(cfg: UAVPursuitConfig, pos, phi, tpos) -> dict:
 
 
 @register_scenario("random")
-def random_spawn(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
+def random_spawn(rngs: EnvGenerators, cfg: UAVPursuitConfig) -> dict:
     """[11]: UAVs uniform in ``±uav_spawn_half_width`` per axis with uniform headings at
     ``init_speed``; the target uniform in ``±target_spawn_half_width``, at rest."""
     N = cfg.n_uavs
-    pos = rng.uniform(-cfg.uav_spawn_half_width, cfg.uav_spawn_half_width, (n, N, 2))
-    phi = rng.uniform(0.0, 2 * np.pi, (n, N))
-    tpos = rng.uniform(-cfg.target_spawn_half_width, cfg.target_spawn_half_width, (n, 2))
+    pos = rngs.uniform(-cfg.uav_spawn_half_width, cfg.uav_spawn_half_width, (N, 2))
+    phi = rngs.uniform(0.0, 2 * np.pi, (N,))
+    tpos = rngs.uniform(-cfg.target_spawn_half_width, cfg.target_spawn_half_width, (2,))
     return _state(cfg, pos, phi, tpos)
 
 
@@ -41,9 +43,10 @@ def _two_uavs(cfg: UAVPursuitConfig) -> None:
 
 
 @register_scenario("head_on", validate=_two_uavs)
-def head_on(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
+def head_on(rngs: EnvGenerators, cfg: UAVPursuitConfig) -> dict:
     """Paper Fig. 2: two UAVs ``head_on_distance`` apart on the x axis flying at each other
     at ``init_speed``, the target at rest midway (deterministic; needs ``n_uavs=2``)."""
+    n = len(rngs)
     half = 0.5 * cfg.head_on_distance
     pos = np.broadcast_to(np.array([[-half, 0.0], [half, 0.0]]), (n, 2, 2)).copy()
     phi = np.broadcast_to(np.array([0.0, np.pi]), (n, 2)).copy()
@@ -51,10 +54,10 @@ def head_on(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
 
 
 @register_scenario("ring")
-def ring(rng: np.random.Generator, cfg: UAVPursuitConfig, n: int) -> dict:
+def ring(rngs: EnvGenerators, cfg: UAVPursuitConfig) -> dict:
     """The UAVs evenly spaced on a circle of ``ring_radius`` around the target (at rest at
     the origin; uniform random rotation), each heading to the centre at ``init_speed``."""
     N = cfg.n_uavs
-    ang = 2 * np.pi * np.arange(N) / N + rng.uniform(0.0, 2 * np.pi, (n, 1))
+    ang = 2 * np.pi * np.arange(N) / N + rngs.uniform(0.0, 2 * np.pi, (1,))
     pos = cfg.ring_radius * np.stack((np.cos(ang), np.sin(ang)), axis=-1)
-    return _state(cfg, pos, ang + np.pi, np.zeros((n, 2)))
+    return _state(cfg, pos, ang + np.pi, np.zeros((len(rngs), 2)))

@@ -14,7 +14,10 @@ key                               shape            content
                                                    ``[-1, 1]`` (Box semantics: clipped)
 ``("uav", "reward")``             ``(E, N, 1)``    per-UAV reward
 ``("uav", "info", k)``            ``(E, N, 1)``    episode metrics so far: ``tracking_cost``,
-                                                   ``rms_distance``, ``clip``, ``clip_total``
+                                                   ``rms_distance``, ``clip``, ``clip_total``,
+                                                   ``cost`` (the step's safety cost, 1 if in
+                                                   a collision during the step, else 0),
+                                                   ``episode_cost`` (its episode sum)
                                                    (per UAV), ``min_separation``,
                                                    ``collisions``, ``steps`` (the env's,
                                                    repeated for each UAV); ``accel``
@@ -36,9 +39,12 @@ or a collector passes a ``"_reset"`` mask of shape ``(E, 1)`` (a group's
 ``(group, "_reset")`` ``(E, n, 1)`` works too: all agents of an env reset together) and
 only those envs start a new episode; the step that ended an episode carries its final
 metrics in the info keys.
-Seeding (``seed=`` or :meth:`set_seed`) reseeds the core's generator, the only source of
-randomness. Bad actions (NaN/inf, wrong shape) raise ``InputError`` (a ``ValueError``)
-before the state changes.
+Seeding (``seed=`` or :meth:`set_seed`; :mod:`uav_pursuit_env.seeding`): env ``e`` of the
+batch gets the seed ``s + e`` (its own generator, the only source of its randomness), so
+it runs exactly the standalone env seeded ``s + e`` (the constructor's seed is applied by
+the first reset). Bad actions (NaN/inf, wrong shape,
+a boolean or complex dtype) raise ``InputError`` (a ``ValueError``) before the state
+changes.
 
 >>> from uav_pursuit_env.torchrl import UAVPursuitTorchRLEnv
 >>> env = UAVPursuitTorchRLEnv(num_envs=8, n_uavs=3, seed=0)
@@ -61,12 +67,16 @@ from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore, state_dim, target_obs_dim
 from .errors import InputError
 from .gym_env import uav_observation_space
+from .inputs import real_array
 
 UAV_GROUP = "uav"
 TARGET_GROUP = "target"
 DONE_KEYS = ("done", "terminated", "truncated")
 # per-UAV metrics, then the env-level ones repeated for every agent of the env
-_UAV_INFO = ("tracking_cost", "rms_distance", "clip", "clip_total", "min_separation", "collisions", "steps")
+_UAV_INFO = (
+    "tracking_cost", "rms_distance", "clip", "clip_total", "cost", "episode_cost", "min_separation", "collisions",
+    "steps",
+)
 _TARGET_INFO = ("tracking_cost", "min_separation", "collisions", "steps")
 
 
@@ -101,6 +111,7 @@ class UAVPursuitTorchRLEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.config = cfg
         self.core = UAVPursuitCore(cfg, num_envs=int(num_envs), seed=seed)
+        self._first_seed = seed  # applied by the first reset (its episodes are those of seed + e)
         self.num_envs, self.n_uavs = self.core.E, self.core.N
         self.agent_target = cfg.agent_target
         self.group_map: dict[str, list[str]] = {UAV_GROUP: [f"uav_{i}" for i in range(cfg.n_uavs)]}
@@ -210,7 +221,8 @@ class UAVPursuitTorchRLEnv(EnvBase):
             flags = [f.reshape(self.num_envs, -1).any(-1) for f in flags if f is not None]
             if flags:
                 mask = torch.stack(flags).any(0).cpu().numpy()
-        obs = self.core.reset(mask=mask)
+        obs = self.core.reset(mask=mask, seed=self._first_seed)
+        self._first_seed = None
         zeros = np.zeros(self.num_envs, dtype=bool)
         return self._output(obs, None, None, zeros, zeros)
 
@@ -218,7 +230,11 @@ class UAVPursuitTorchRLEnv(EnvBase):
         a = tensordict.get((group, "action"), None)
         if a is None:
             raise InputError(f"missing action key ({group!r}, 'action')")
-        a = a.detach().cpu().to(torch.float64).numpy()
+        if not isinstance(a, torch.Tensor):
+            raise InputError(f"({group!r}, 'action') must be a tensor, got {type(a).__name__}")
+        if a.dtype == torch.bool or a.is_complex():
+            raise InputError(f"({group!r}, 'action') must be real numbers, got dtype {a.dtype}")
+        a = real_array(a.detach().cpu().to(torch.float64).numpy(), f"({group!r}, 'action')")
         if a.shape != (self.num_envs, n, 2):
             raise InputError(f"({group!r}, 'action') must have shape {(self.num_envs, n, 2)}, got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -233,6 +249,7 @@ class UAVPursuitTorchRLEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self.core.seed(seed)
+        self._first_seed = None
 
     def __repr__(self) -> str:
         return (

@@ -5,15 +5,23 @@ sharing): ``num_envs`` copies of the scenario give ``num_envs * n_uavs`` sub-env
 out env-major (sub-env ``e * N + i`` is UAV ``i`` of env ``e``). All UAVs of an env end
 their episode together; finished envs are reset automatically (by mask) and, as SB3
 expects, their sub-envs' infos carry ``terminal_observation`` and
-``TimeLimit.truncated``, plus ``episode_metrics`` (the core's episode metrics; see
-:meth:`uav_pursuit_env.core.UAVPursuitCore.metrics`). SuperSuit's
+``TimeLimit.truncated``, plus ``episode_metrics`` (the core's episode metrics, means over
+the env's UAVs where they are per UAV, including ``episode_cost``, the safety cost summed
+over the episode; see :meth:`uav_pursuit_env.core.UAVPursuitCore.metrics`). SuperSuit's
 ``pettingzoo_env_to_vec_env_v1`` route does not fill the first two.
+
+Seeding follows SB3 (:mod:`uav_pursuit_env.seeding`): every env of the core owns its
+generator; ``UAVPursuitVecEnv(seed=s)`` and ``seed(s)`` (applied at the next ``reset()``, as
+SB3 does) give env ``e`` the seed ``s + e``, so its episodes are exactly those of the
+standalone env seeded ``s + e`` (from the first ``reset()`` on). ``seed(s)`` returns the seed of every sub-env (the
+``N`` sub-envs of env ``e`` share its generator, so they all report ``s + e``; with one UAV
+per env that is SB3's ``[s, s + 1, …]``).
 
 With ``evader="agent"`` pass ``target_policy``: a callable mapping the target
 observations ``(num_envs, 2 + 4N)`` to actions ``(num_envs, 2)``.
 
-Bad actions (wrong shape, NaN/inf) raise ``InputError`` (a ``ValueError``) before
-anything changes.
+Bad actions (wrong shape, NaN/inf, values that are not real numbers: strings, booleans,
+complex) raise ``InputError`` (a ``ValueError``) before anything changes.
 
 :class:`CoreVecEnv` is the shared base of VecEnvs over one
 :class:`~uav_pursuit_env.core.UAVPursuitCore` (this one, and the learning evader's
@@ -32,6 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .config import UAVPursuitConfig, resolve_config
 from .core import StepResult, UAVPursuitCore
 from .errors import InputError
+from .inputs import real_array
 from .observation import action_space, observation_space
 
 
@@ -47,6 +56,8 @@ class CoreVecEnv(VecEnv):
         self.n_envs, self.per_env = self.core.E, per_env
         self.render_mode = None
         super().__init__(self.n_envs * per_env, observation_space, action_space)
+        if seed is not None:  # applied at the first reset(), as seed() is: its episodes are those of seed + e
+            self.seed(seed)
         self._actions: np.ndarray | None = None
         self._core_obs = self.core.observe()  # the UAVs' latest observations (E, N, D)
         self.episode_returns = np.zeros(self.num_envs)  # per sub-env
@@ -76,8 +87,8 @@ class CoreVecEnv(VecEnv):
 
     # ------------------------------------------------------------------------------ SB3 API
     def reset(self) -> np.ndarray:
-        if self._seeds[0] is not None:
-            self.core.seed(self._seeds[0])
+        if any(s is not None for s in self._seeds):  # set by seed(): one per sub-env, env e's at e * per_env
+            self.core.seed([self._seeds[e * self.per_env] for e in range(self.n_envs)])
         self._reset_seeds()
         self._reset_options()
         self._core_obs = self.core.reset()
@@ -118,9 +129,15 @@ class CoreVecEnv(VecEnv):
         return self._sub_obs(core_obs), rewards, dones, infos  # a fresh array every step
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Reseed the core's generator now (all sub-envs share it); returns the seeds."""
-        self.core.seed(seed)
-        return [seed] * self.num_envs
+        """SB3's ``seed``: env ``e`` gets ``seed + e`` at the next :meth:`reset` (``None``:
+        a random base seed, as SB3 draws it). Returns the seed of every sub-env (those of
+        env ``e`` share its generator)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # noqa: NPY002 (as SB3)
+        if isinstance(seed, bool | np.bool_) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise InputError(f"seed must be an int >= 0 or None, got {seed!r}")
+        self._seeds = [int(seed) + e for e in range(self.n_envs) for _ in range(self.per_env)]
+        return list(self._seeds)
 
     def close(self) -> None:
         pass
@@ -164,7 +181,7 @@ class UAVPursuitVecEnv(CoreVecEnv):
         self.n_uavs = self.core.N
 
     def _check_actions(self, actions) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_array(actions, "actions")
         if a.shape not in ((self.num_envs, 2), (self.n_envs, self.n_uavs, 2)):
             raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         a = a.reshape(self.n_envs, self.n_uavs, 2)
@@ -189,5 +206,6 @@ class UAVPursuitVecEnv(CoreVecEnv):
                 "min_separation": float(metrics["min_separation"][e]),
                 "collisions": int(metrics["collisions"][e]),
                 "clip_total": float(metrics["clip_total"][e].mean()),
+                "episode_cost": float(metrics["episode_cost"][e].mean()),
             }
         }
