@@ -312,6 +312,25 @@ def test_importing_dynamics_does_not_import_gymnasium_and_registration_follows_p
     assert res.stdout.splitlines() == ["[]", "True True", "UAVPursuitParallelEnv True True"]
 
 
+@pytest.mark.parametrize("first", ["uav_pursuit_env.gym_env", "uav_pursuit_env.gym_vector", "uav_pursuit_env.torchrl"])
+def test_an_adapter_imported_before_gymnasium_imports_and_registers(first):
+    """The adapter's own ``import gymnasium`` fires the package's post-import hook while the
+    adapter is half imported; the registration must still happen (once)."""
+    if first.endswith("torchrl"):
+        pytest.importorskip("torchrl")
+    res = _python(
+        f"""
+        import sys
+        import {first}
+        import gymnasium as gym
+        env = gym.make("uav_pursuit/UAVTrack-v0", max_cycles=3)
+        print(type(env.unwrapped).__name__, "uav_pursuit/UAVTrackRandom-v0" in gym.registry)
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines() == ["UAVTrackEnv True"]
+
+
 def test_env_name_stays_the_factory_whatever_the_import_order():
     import importlib
 

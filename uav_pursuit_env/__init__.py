@@ -152,6 +152,9 @@ _on_import("pettingzoo", _register_pettingzoo)
 
 
 def _register_gymnasium() -> None:
+    mod = sys.modules.get(f"{__name__}.gym_env")
+    if mod is not None and not hasattr(mod, "register_gymnasium"):
+        return  # gym_env itself is importing Gymnasium: it registers at the end of its own import
     from .gym_env import register_gymnasium  # Gymnasium ids: uav_pursuit/UAVTrack-v0, ... (gym_env.py)
 
     register_gymnasium()

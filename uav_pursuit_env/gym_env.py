@@ -182,3 +182,6 @@ class UAVTrackEnv(gym.Env):
 
             close_human(self._renderer)
             self._renderer = None
+
+
+register_gymnasium()  # idempotent; covers an import of this module that is Gymnasium's first import
