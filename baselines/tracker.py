@@ -58,7 +58,20 @@ from uav_pursuit_env.observation import (
     observation_bounds,
 )
 
-from .avoidance import _check, centre_flag, cone_cosine, draw_taus, escape_flag, tracker_batch
+from .avoidance import (
+    DEFAULT_ACTIVATION,
+    DEFAULT_BUDGET,
+    DEFAULT_CENTRE,
+    DEFAULT_ESCAPE,
+    _check,
+    activation_flag,
+    budget_flag,
+    centre_flag,
+    cone_cosine,
+    draw_taus,
+    escape_flag,
+    tracker_batch,
+)
 from .solvers import SPEED_TOL, check_config, check_solver, check_speeds, exact_body, sampling_body
 
 MAX_N_GAMMA = 10_000
@@ -89,15 +102,21 @@ class CollisionAvoidanceTracker:
     line_search: ``"exact"`` (default) or ``"sampling"`` (Algorithm 1, ``n_gamma`` samples).
     seed: seed of the generator used by the sampling variants.
     n_gamma: number of random ``gamma`` in Algorithm 1 (the paper does not give it).
-    centre: the centre of the control set in eq. 19: ``"centroid"`` (default, docs/paper-notes.md §3),
-        ``"origin"``, ``"velocity"`` or ``"box"`` (see :mod:`baselines.avoidance`).
+    centre: the centre of the control set in eq. 19: ``"centroid"``, ``"origin"``, ``"velocity"``
+        or ``"box"`` (see :mod:`baselines.avoidance`); default
+        :data:`~baselines.avoidance.DEFAULT_CENTRE` (docs/paper-notes.md §3.10).
     head_on_tol: head-on tie-break threshold on ``|r_lat| / |r|`` (both turn right).
     head_on_cone_deg: half-angle (degrees, in ``[0, 90)``) of the rules-of-the-air cone:
         an intruder ahead within this bearing of the nose and closing makes the UAV take
         its right as the escape direction. ``0`` (default, docs/paper-notes.md §3) = exact symmetry only.
-    escape: the vector ``r`` of eq. 19: ``"position"`` (default, docs/paper-notes.md §3: from the other
-        UAV to this one) or ``"cpa"`` (interpretation: the predicted miss vector at the
-        closest point of approach). See :mod:`baselines.avoidance`.
+    escape: the vector ``r`` of eq. 19: ``"position"`` (from the other UAV to this one) or
+        ``"cpa"`` (interpretation: the predicted miss vector at the closest point of
+        approach); default :data:`~baselines.avoidance.DEFAULT_ESCAPE`. See :mod:`baselines.avoidance`.
+    activation: when an intruder counts: ``"le"`` (``d <= r_th``, Algorithm 1, the default)
+        or ``"lt"`` (``d < r_th``, Assumption 3); docs/paper-notes.md §3.2.
+    budget: the cost of Problem 1: ``"worst"`` (default: ``J_worst`` of the two predicted
+        intervals, ``J_th = (1 + alpha) J*``) or ``"eq11"`` (with eq. 11's current-distance
+        term ``d0 = |z0 - y0|^2``: ``J_th = J* + alpha (J* + d0)``); docs/paper-notes.md §3.6.
     """
 
     def __init__(
@@ -109,10 +128,12 @@ class CollisionAvoidanceTracker:
         line_search: str = "exact",
         seed=None,
         n_gamma: int = 100,
-        centre: str = "centroid",
+        centre: str = DEFAULT_CENTRE,
         head_on_tol: float = 1e-6,
         head_on_cone_deg: float = 0.0,
-        escape: str = "position",
+        escape: str = DEFAULT_ESCAPE,
+        activation: str = DEFAULT_ACTIVATION,
+        budget: str = DEFAULT_BUDGET,
     ):
         self.config = cfg = check_config(config if config is not None else UAVPursuitConfig())
         check_solver(solver)
@@ -120,11 +141,12 @@ class CollisionAvoidanceTracker:
         r_th = _real("r_th", r_th, 0.0, MAX_LENGTH)
         head_on_tol = _real("head_on_tol", head_on_tol, 0.0, 1.0)
         head_on_cone_deg = _real("head_on_cone_deg", head_on_cone_deg, 0.0, 90.0, hi_open=True)
-        for name, val in (("line_search", line_search), ("centre", centre), ("escape", escape)):
+        names = ("line_search", "centre", "escape", "activation", "budget")
+        for name, val in zip(names, (line_search, centre, escape, activation, budget)):
             if not isinstance(val, str):
                 raise ConfigError(f"{name} must be a str, got {val!r}")
         try:
-            _check(line_search, centre, escape, head_on_cone_deg)
+            _check(line_search, centre, escape, head_on_cone_deg, activation, budget)
         except ValueError as err:
             raise ConfigError(str(err)) from None
         if isinstance(n_gamma, bool | np.bool_) or not isinstance(n_gamma, int | np.integer):
@@ -135,6 +157,7 @@ class CollisionAvoidanceTracker:
         self.solver, self.line_search = solver, line_search
         self.n_gamma, self.centre, self.head_on_tol = int(n_gamma), centre, head_on_tol
         self.head_on_cone_deg, self.escape = head_on_cone_deg, escape
+        self.activation, self.budget = activation, budget
         self.obs_dim = obs_dim(cfg)
         self.k = cfg.k
         self._low, self._high = (b.astype(np.float64) for b in observation_bounds(cfg))
@@ -196,6 +219,7 @@ class CollisionAvoidanceTracker:
             s, d, nb, nbv, mask, u_star, self.alpha, self.r_th, float(cfg.horizon_dt),
             float(cfg.w_max), self._lim, taus, centre_flag(self.centre), self.head_on_tol,
             cone_cosine(self.head_on_cone_deg), escape_flag(self.escape), out, u_avd, gamma, gamma_max, active,
+            activation_flag(self.activation), budget_flag(self.budget),
         )
         self.last = {"u_star": u_star, "u_avd": u_avd, "gamma": gamma,
                      "gamma_max": gamma_max, "active": active}

@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
 from training import hyperparams as H  # noqa: E402
+from training.runs import checkpoints  # noqa: E402
 from training.train import latest_checkpoint, main  # noqa: E402
 from uav_pursuit_env.errors import ConfigError, InputError  # noqa: E402
 
@@ -111,25 +112,29 @@ def test_resume_missing_or_corrupt_checkpoint_is_a_clear_error(tiny_run, tmp_pat
     with pytest.raises(InputError, match="no checkpoint"):
         _run(["--resume", str(run)])
     shutil.copytree(tiny_run / "checkpoints", run / "checkpoints")
-    steps, ck = latest_checkpoint(run)
-    ck.with_name(f"vecnormalize_{steps:012d}.pkl").rename(tmp_path / "vn.pkl")
-    with pytest.raises(InputError, match="VecNormalize stats .* missing"):
-        _run(["--resume", str(run)])
-    (tmp_path / "vn.pkl").rename(ck.with_name(f"vecnormalize_{steps:012d}.pkl"))
-    ck.write_bytes(b"not a zip file")
+    for vn in (run / "checkpoints").glob("vecnormalize_*.pkl"):  # every checkpoint lacks its stats
+        vn.rename(tmp_path / vn.name)
     before = _snapshot(run)
-    with pytest.raises(InputError, match="corrupt"):
+    with pytest.raises(InputError, match="no intact checkpoint.*VecNormalize stats .* missing"):
+        _run(["--resume", str(run), "--total-timesteps", "4096"])
+    assert _snapshot(run) == before
+    for vn in tmp_path.glob("vecnormalize_*.pkl"):
+        vn.rename(run / "checkpoints" / vn.name)
+    for _, ck in checkpoints(run):
+        ck.write_bytes(b"not a zip file")
+    before = _snapshot(run)
+    with pytest.raises(InputError, match="no intact checkpoint.*not a readable SB3 model"):
         _run(["--resume", str(run), "--total-timesteps", "4096"])
     assert _snapshot(run) == before  # nothing written, not even config.yaml
     # the command reports it in one line, exit status 2
     capsys.readouterr()
-    assert main(["--resume", str(run)]) == 2
+    assert main(["--resume", str(run), "--total-timesteps", "4096"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: cannot resume: checkpoint") and err.count("\n") == 1
+    assert err.startswith("error: cannot resume: no intact checkpoint") and err.count("\n") == 1
 
 
 def test_new_run_refuses_to_overwrite_or_bad_hyperparameters(tiny_run, tmp_path):
-    with pytest.raises(InputError, match="already holds a run"):
+    with pytest.raises(InputError, match="already holds a run.*--overwrite"):
         _run(["--out", str(tiny_run), "--total-timesteps", "64"])
     (tmp_path / "bad.yaml").write_text("n_stepz: 3\n")
     with pytest.raises(ConfigError, match="unknown PPO hyperparameter"):
@@ -173,7 +178,6 @@ def test_interrupt_saves_a_checkpoint_and_exits_130(tmp_path, monkeypatch, capsy
     monkeypatch.setattr(PPO, "learn", learn)
     assert main(["--resume", str(run), "--no-progress"]) == 0
     assert (run / "model.zip").exists()
-
 
 
 def test_train_through_the_command_line_records_its_command(tmp_path):
@@ -282,9 +286,23 @@ def test_compare_end_to_end_on_a_tiny_suite(tiny_run, tmp_path):
         assert (out / f).exists(), f
     assert len(list(out.glob("anim_*.gif"))) == len(rows)
     md = (out / "results.md").read_text()
-    assert "run" in md and "tracking cost mean ± std [km²·s]" in md and "cost / tracker a=0.02" in md
+    assert "run" in md and "tracking cost [km²·s], mean [95 % CI]" in md
     learned = [r for r in rows if r["kind"] == "learned"][0]
     assert learned["episodes"] == 3 and np.isfinite(learned["tracking_cost_mean"])
+    # intervals (estimate, lo, hi) in the JSON; certificates computed for this ad-hoc suite, cached in --out
+    doc = json.loads((out / "results.json").read_text())
+    got = {r["policy"]: r for r in doc["rows"]}[learned["policy"]]
+    assert got["tracking_cost_mean_lo"] <= got["tracking_cost_mean"] <= got["tracking_cost_mean_hi"]
+    assert (out / "certificates.json").exists() and "Certificates: computed" in md
+    assert got["collision_episodes_avoidable"] + got["collision_episodes_not_certified"] == got[
+        "episodes_with_collision"]
+    if alphas:
+        assert "cost / tracker a=0.02 [95 % CI]" in md and "| meets bar |" in md
+        assert got["cost_vs_ref_lo"] <= got["cost_vs_ref"] <= got["cost_vs_ref_hi"]
+        assert got["meets_bar"] == (got["cost_vs_ref_hi"] < 1 and got["separation_vs_ref_lo"] > 0
+                                    and got["collision_episodes_avoidable"] == 0)
+    header = (out / "episodes.csv").read_text().splitlines()[0]
+    assert header.startswith("policy,seed,certificate,")
 
 
 def test_demo_runs_on_the_shipped_models(tmp_path, capsys):
@@ -303,3 +321,8 @@ def test_demo_runs_on_the_shipped_models(tmp_path, capsys):
     assert {r["suite"] for r in rows} == {"random_2uav", "head_on", "random_5uav"}
     assert any(r["policy"] == "ppo_2uav_worst_case" for r in rows)
     assert (tmp_path / "summary.md").exists() and "tracker a=0.02" in capsys.readouterr().out
+    # the suites' bundled certificates are used (read, not recomputed or rewritten)
+    summary = (tmp_path / "summary.md").read_text()
+    assert summary.count("Avoidability certificates: ") == 3 and summary.count("stored with the suite") == 3
+    assert not list(tmp_path.glob("*/certificates.json"))
+    assert all(r["meets_bar"] in (True, False, None) and "collision_episodes_avoidable" in r for r in rows)

@@ -2,7 +2,7 @@
 
 Usage (``uav-pursuit compare``)::
 
-    uav-pursuit compare --suite random_2uav --alphas 0,0.01,0.02,0.05 \\
+    uav-pursuit compare --suite random_2uav --alpha 0,0.01,0.02,0.05 \\
         --models ppo_2uav_worst_case,runs/my_run --out results/compare
     uav-pursuit compare --demo          # what `make demo` runs
 
@@ -11,12 +11,24 @@ seeds (episode ``k`` starts from ``default_rng(seeds[k])``) and the evader seed,
 policy faces exactly the same scenarios (:mod:`uav_pursuit_env.rollout`). The suite
 decides the env; a model trained for another team size is skipped with a note.
 
-Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv``, ``results.md``
-(per policy: tracking cost mean ± std, RMS distance, minimum separation mean and worst,
-collisions, compute time per UAV decision, and the cost relative to the tracker at the
-reference alpha; the table and plot formats are :mod:`uav_pursuit_env.results`'s, costs in
-km²·s), ``cost_vs_separation.png`` (the tracker's alpha sweep as a curve, learned
-policies as points) and ``anim_<policy>.gif`` (the suite's first episode).
+Statistics (:mod:`uav_pursuit_env.results`, :mod:`uav_pursuit_env.stats`): per policy, the
+mean tracking cost and the mean minimum separation with 95 % BCa bootstrap intervals; against
+the tracker at alpha = 0.02 on the same seeds, the paired cost ratio and the paired separation
+difference with their intervals; the episodes with a collision split by the episode's
+avoidability certificate (certified avoidable / not certified: starts in collision, proven
+unavoidable, undecided); and the verdict ``meets_bar`` (cost ratio's upper bound < 1,
+separation difference's lower bound > 0, no collision in a certified-avoidable episode).
+
+Certificates (:mod:`uav_pursuit_env.safety`): the suite's bundled
+``<suite>.certificates.json`` when it is valid for the run's config (it is only read);
+otherwise they are computed once and cached in ``--out``/``certificates.json``.
+
+Writes to ``--out``: ``config.json`` (suite + policies), ``results.csv`` and ``results.json``
+(raw SI values, every interval as estimate, ``_lo``, ``_hi``), ``results.md`` (the table as
+``mean [lo, hi]``, costs in km²·s, and the bar verdicts), ``episodes.csv`` (per policy and
+episode, with its certificate class), ``cost_vs_separation.png`` (the tracker's alpha sweep as
+a curve, learned policies as points, 95 % intervals as error bars) and ``anim_<policy>.gif``
+(the suite's first episode).
 """
 
 from __future__ import annotations
@@ -29,17 +41,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from uav_pursuit_env.cli_args import add_env_args, env_config_from_args, float_list, positive_int, prepare_out
+from uav_pursuit_env.cli_args import (
+    add_alpha_args,
+    add_env_args,
+    env_config_from_args,
+    finite_float,
+    note,
+    out_dir,
+    positive_int,
+    prepare_out,
+    read_text,
+)
 from uav_pursuit_env.errors import InputError
 from uav_pursuit_env.results import (
-    TABLE_NOTE,
-    markdown_table,
+    SUMMARY_FIELDS,
+    add_statistics,
+    certificate_class,
     plot_cost_vs_separation,
-    summary_columns,
+    summary_markdown,
     tracker_label,
     write_csv,
+    write_json,
 )
 
 SUITES = Path(__file__).parent / "suites"
@@ -47,17 +69,30 @@ DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
 DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
 DEMO_SUITES = ("random_2uav", "head_on", "random_5uav")
 REF_ALPHA = 0.02
+DEFAULT_SUITE = "random_2uav"
+DEFAULT_ALPHAS = (0.0, 0.01, 0.02, 0.05)
+
+EPILOG = (
+    "Security: a model's .zip and vecnormalize.pkl hold Python pickles, and loading a pickle can run "
+    "arbitrary code. Load only models you trust. Files are read only from the paths you name "
+    "(a shipped name is looked up only in training/pretrained/), and shipped models are checked "
+    "against training/pretrained/SHA256SUMS before loading."
+)
 
 
 def load_suite(name_or_path: str | Path) -> dict[str, Any]:
-    p = Path(name_or_path)
+    """A suite by path, or by bundled name (a plain name, looked up in ``training/suites``)."""
+    text = str(name_or_path)
+    p = Path(text)
     if not p.exists():
-        p = SUITES / f"{name_or_path}.json"
-    if not p.exists():
-        names = sorted(f.stem for f in SUITES.glob("*.json"))
-        raise InputError(f"unknown suite {name_or_path!r}; bundled: {', '.join(names)}")
+        plain = text and Path(text).name == text and ".." not in text
+        p = SUITES / f"{text}.json"
+        if not plain or not p.is_file():
+            names = sorted(f.stem for f in SUITES.glob("*.json"))
+            raise InputError(f"unknown suite {text!r}; bundled: {', '.join(names)} (or a JSON path)")
+    text = read_text(p, "suite")
     try:
-        suite = json.loads(p.read_text())
+        suite = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"suite {p} is not valid JSON: {exc}") from None
     if not isinstance(suite, dict):
@@ -70,6 +105,7 @@ def load_suite(name_or_path: str | Path) -> dict[str, Any]:
     if not isinstance(suite.get("env", {}), dict):
         raise InputError(f"suite {p}: env must be an object of config fields")
     suite.setdefault("name", p.stem)
+    suite["path"] = str(p)
     suite.setdefault("env", {})
     suite.setdefault("evader_seed", 0)
     return suite
@@ -85,32 +121,44 @@ class Entry:
 
 
 def add_compare_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--suite", default="random_2uav", help="suite name in training/suites or a JSON path")
-    p.add_argument("--alphas", type=float_list(minimum=0.0, allow_empty=True), default=[0.0, 0.01, 0.02, 0.05],
-                   help="tracker alphas, comma-separated ('' for none; default 0,0.01,0.02,0.05)")
-    p.add_argument("--r-th", type=float, default=1000.0, help="tracker's activation radius (m)")
+    from baselines.commands import add_avoidance_args
+
+    p.add_argument("--suite", default=None,
+                   help=f"suite name in training/suites or a JSON path (default: {DEFAULT_SUITE})")
+    add_alpha_args(p, None, "the tracker's alphas, comma-separated, '' for none "
+                   f"(default: {','.join(f'{a:g}' for a in DEFAULT_ALPHAS)})", allow_empty=True)
+    p.add_argument("--r-th", type=finite_float(0.0), default=1000.0, help="tracker's activation radius (m)")
     p.add_argument(
         "--models",
         default="",
-        help="learned models: run folders, zips or pretrained names, comma-separated",
+        help="learned models: run folders, zips or pretrained names, comma-separated (see the security note below)",
     )
     p.add_argument("--episodes", type=positive_int, default=None, help="use only the suite's first N seeds")
-    p.add_argument("--out", type=Path, default=None, help="default results/compare/<suite>")
+    p.add_argument("--out", type=out_dir, default=None, help="output folder (default: results/compare/<suite>)")
     p.add_argument("--no-gif", action="store_true", help="skip the animations")
     p.add_argument("--gif-every", type=positive_int, default=2, help="keep every n-th frame in the GIFs")
     p.add_argument(
         "--demo",
         action="store_true",
-        help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav",
+        help="embedded default: shipped models vs the tracker on random_2uav, head_on, random_5uav "
+        "(output: results/compare_demo/)",
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    add_avoidance_args(p)
     add_env_args(p)
 
 
-def _tracker(cfg, alpha: float, r_th: float):
+def _tracker(cfg, alpha: float, r_th: float, **tracker_kw):
     from baselines import CollisionAvoidanceTracker
 
-    return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th).act_batch
+    return CollisionAvoidanceTracker(cfg, alpha=alpha, r_th=r_th, **tracker_kw).act_batch
+
+
+def tracker_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The tracker's reading options (``--centre``, ``--escape``, ``--activation``,
+    ``--budget``, ``--head-on-cone``) as constructor keywords."""
+    return {"centre": args.centre, "escape": args.escape, "activation": args.activation, "budget": args.budget,
+            "head_on_cone_deg": args.head_on_cone}
 
 
 def _safe(name: str) -> str:
@@ -128,14 +176,19 @@ def compare_suite(
     gif_every: int = 2,
     episodes: int | None = None,
     progress: bool = True,
+    tracker_kw: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every policy on the suite; write the table, plot and GIFs; return the rows."""
+    """Run every policy on the suite; write the table, plot and GIFs; return the rows.
+    ``tracker_kw`` (``centre``, ``escape``, ``activation``, ``budget``, ``head_on_cone_deg``)
+    go to the tracker (default: its default reading)."""
     from uav_pursuit_env.rollout import episode_frames, rollout
 
     from .policy import LearnedPolicy
 
     seeds = list(suite["seeds"])[: episodes or None]
-    entries: list[Entry] = [Entry(tracker_label(a), "tracker", a, _tracker(cfg, a, r_th)) for a in alphas]
+    tracker_kw = dict(tracker_kw or {})
+    entries: list[Entry] = [Entry(tracker_label(a), "tracker", a, _tracker(cfg, a, r_th, **tracker_kw))
+                            for a in alphas]
     skipped = []
     for m in models:
         lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
@@ -155,11 +208,21 @@ def compare_suite(
         seeds=seeds,
         alphas=list(alphas),
         r_th=r_th,
+        tracker=tracker_kw,
         models=[e.source for e in entries if e.kind == "learned"],
         skipped=skipped,
     )
-    start_hit = _starts_in_collision(cfg, seeds)
+    from uav_pursuit_env.safety import certificates_for_episodes, certificates_path
+
+    stored = certificates_path(suite["path"]) if suite.get("path") else None
+    certs, cert_source = certificates_for_episodes(
+        cfg, seeds, stored=stored if stored is not None and stored.exists() else None,
+        cache=out / "certificates.json", suite=suite["name"],
+    )
+    classes = [certificate_class(c) for c in certs]
     rows: list[dict[str, Any]] = []
+    results = []
+    episode_rows: list[dict[str, Any]] = []
     for e in entries:
         t0 = time.perf_counter()
         res = rollout(
@@ -171,110 +234,86 @@ def compare_suite(
             progress=progress,
             desc=e.name,
         )
-        s = res.summary()
-        s["collision_episodes_excl_start"] = int(np.sum((res.collisions > 0) & ~start_hit))
         rows.append(
             {
                 "policy": e.name,
                 "kind": e.kind,
                 "alpha": e.alpha,
-                **s,
+                **res.summary(),
                 "wall_s": round(time.perf_counter() - t0, 2),
                 "source": e.source,
             }
         )
+        results.append(res)
+        episode_rows += [
+            {"policy": e.name, "seed": sd, "certificate": classes[k], "tracking_cost": float(res.tracking_cost[k]),
+             "rms_distance": float(res.rms_distance[k]), "min_separation": float(res.min_separation[k]),
+             "collisions": int(res.collisions[k])}
+            for k, sd in enumerate(seeds)
+        ]
         if gif:
             from uav_pursuit_env.render import save_animation
 
             frames = episode_frames(cfg, res, 0, every=max(1, gif_every))
             save_animation(frames, out / f"anim_{_safe(e.name)}.gif", fps=10)
-    ref = next((r for r in rows if r["kind"] == "tracker" and r["alpha"] == REF_ALPHA), None)
-    for r in rows:
-        r["cost_vs_ref"] = (r["tracking_cost_mean"] / ref["tracking_cost_mean"]) if ref else None
-    note = (
-        (
-            f"{int(start_hit.sum())} of {len(seeds)} episodes start with two UAVs closer than "
-            f"collision_distance = {cfg.collision_distance:g} m (a collision no policy can avoid); "
-            "the column '… not starting in one' leaves them out."
-        )
-        if start_hit.any()
-        else ""
-    )
-    write_tables(rows, out, suite["name"], len(seeds), ref is not None, note)
+    ref = tracker_label(REF_ALPHA)
+    add_statistics(rows, results, ref, classes)
+    write_csv(out / "episodes.csv", episode_rows)
+    write_tables(rows, out, suite["name"], len(seeds), classes, f"Certificates: {cert_source}.")
     title = f"{suite['name']} ({len(seeds)} episodes)"
     plot_cost_vs_separation(rows, out / "cost_vs_separation.png", title)
     return rows
 
 
-def _starts_in_collision(cfg, seeds) -> np.ndarray:
-    """Episodes whose initial state already has a pair within ``collision_distance``."""
-    from uav_pursuit_env.rollout import suite_initial_states
-
-    p = suite_initial_states(cfg, seeds)["uav_pos"]  # (E, N, 2)
-    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
-    d[:, np.arange(p.shape[1]), np.arange(p.shape[1])] = np.inf
-    return d.min(axis=(1, 2)) < cfg.collision_distance
+CSV_FIELDS = (*SUMMARY_FIELDS, "wall_s", "source")
 
 
-CSV_FIELDS = (
-    "policy",
-    "kind",
-    "alpha",
-    "episodes",
-    "tracking_cost_mean",
-    "tracking_cost_std",
-    "cost_vs_ref",
-    "rms_distance_mean",
-    "rms_distance_std",
-    "min_separation_mean",
-    "min_separation_std",
-    "min_separation_worst",
-    "collisions",
-    "episodes_with_collision",
-    "collision_episodes_excl_start",
-    "return_mean",
-    "decision_time_us",
-    "wall_s",
-    "source",
-)
-
-
-def write_tables(rows, out: Path, suite_name: str, n: int, has_ref: bool, note: str = "") -> None:
-    """``results.csv`` (raw SI values) and ``results.md`` (the shared summary table)."""
+def write_tables(rows, out: Path, suite_name: str, n: int, classes=None, note: str = "") -> None:
+    """``results.csv`` and ``results.json`` (raw SI values, every interval as estimate, lo,
+    hi) and ``results.md`` (the shared summary page of :mod:`uav_pursuit_env.results`)."""
     write_csv(out / "results.csv", rows, CSV_FIELDS)
-    ref = tracker_label(REF_ALPHA)
-    md = [f"# {suite_name}: {n} episodes", "", TABLE_NOTE, "",
-          markdown_table(rows, summary_columns(ref_label=ref, excl_start=True)), ""]
-    if note:
-        md += [note, ""]
-    if not has_ref:
-        md.append(f"(no {ref} in this run, so no relative cost)")
-    (out / "results.md").write_text("\n".join(md) + "\n")
+    write_json(out / "results.json", {"suite": suite_name, "episodes": n, "reference": tracker_label(REF_ALPHA),
+                                      "rows": [{k: r.get(k) for k in CSV_FIELDS} for r in rows]})
+    md = summary_markdown(f"{suite_name}: {n} episodes", rows, tracker_label(REF_ALPHA), classes,
+                          [note] if note else [])
+    (out / "results.md").write_text(md)
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Resolve every suite, config and model first (so bad input writes nothing), then run."""
     import torch
 
-    from .policy import PRETRAINED, LearnedPolicy
+    from .policy import LearnedPolicy, pretrained_names
 
     torch.set_num_threads(max(1, int(args.threads)))
     if args.demo:
+        given = [f for f, v in (("--suite", args.suite), ("--alpha", args.alpha), ("--models", args.models)) if v]
+        if given:
+            note(f"--demo runs its own suites, alphas and models; ignoring {', '.join(given)}")
         out_root = args.out or Path("results/compare_demo")
-        models = [LearnedPolicy(m) for m in DEMO_MODELS if (PRETRAINED / m / "model.zip").exists()]
-        missing = [m for m in DEMO_MODELS if not (PRETRAINED / m / "model.zip").exists()]
+        shipped = pretrained_names()
+        models = [LearnedPolicy(m) for m in DEMO_MODELS if m in shipped]
+        missing = [m for m in DEMO_MODELS if m not in shipped]
         if missing:
             print(f"note: pretrained model(s) not shipped: {', '.join(missing)}", file=sys.stderr)
-        jobs = [(name, out_root / name) for name in DEMO_SUITES]
+        names = [(name, out_root / name) for name in DEMO_SUITES]
         alphas = list(DEMO_ALPHAS)
     else:
-        models = [m.strip() for m in args.models.split(",") if m.strip()]
-        alphas = list(args.alphas)
-        jobs = [(args.suite, args.out)]
-    all_rows = []
-    for name, out in jobs:
+        models = [LearnedPolicy(m.strip()) for m in args.models.split(",") if m.strip()]
+        alphas = list(DEFAULT_ALPHAS if args.alpha is None else args.alpha)
+        names = [(args.suite or DEFAULT_SUITE, args.out)]
+    jobs = []
+    for name, out in names:
         suite = load_suite(name)
         cfg = env_config_from_args(args, defaults=suite["env"])
-        out = Path(out or Path("results/compare") / _safe(suite["name"]))
+        for a in alphas:
+            try:
+                _tracker(cfg, a, args.r_th, **tracker_options(args))
+            except ValueError as exc:
+                raise InputError(f"the tracker rejects these settings: {exc}") from None
+        jobs.append((suite, cfg, Path(out or Path("results/compare") / _safe(suite["name"]))))
+    all_rows = []
+    for suite, cfg, out in jobs:
         t0 = time.perf_counter()
         rows = compare_suite(
             suite,
@@ -286,16 +325,18 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             gif=not args.no_gif,
             gif_every=args.gif_every,
             episodes=args.episodes,
+            tracker_kw=tracker_options(args),
         )
         n = min(len(suite["seeds"]), args.episodes or len(suite["seeds"]))
         print(f"\n({suite['name']}: {n} episodes in {time.perf_counter() - t0:.1f} s)\n")
         print((out / "results.md").read_text())
         print(
-            f"\nwrote {out}/results.md, results.csv, cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
+            f"\nwrote {out}/results.md, results.csv, results.json, episodes.csv, "
+            "cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
     if args.demo:
-        parts = [(out / "results.md").read_text() for _, out in jobs]
+        parts = [(out / "results.md").read_text() for _, _, out in jobs]
         (out_root / "summary.md").write_text("\n".join(parts))
         print(f"wrote {out_root}/summary.md")
     return all_rows
