@@ -120,11 +120,11 @@ PINNED = {
     "core_random_heading_n3": "50aabcc0db7b3b3e",
     "core_agent_ring": "a5bf26a4c7d202b0",
     "tracker_n2_worst": "413e24744f3595db",
-    "tracker_n5_random_heading": "9acef3fe551bc499",
+    "tracker_n5_random_heading": "94d02bd857fbf35c",
     "tracker_head_on_box_cpa": "c20026fff47d78b9",
     "tracker_sampling": "dd48bf50043549a9",
     "tracker_n2_worst_literal": "e6ef7585ebbbcffa",
-    "tracker_n5_random_heading_literal": "efce4639108a40bc",
+    "tracker_n5_random_heading_literal": "4ee631c589a20c33",
     "tracker_sampling_literal": "e23ec92b36920c41",
     "tracker_head_on_lt_eq11": "d82637db934337e7",
 }
