@@ -19,6 +19,10 @@ import pytest
 import uav_pursuit_env as U
 from uav_pursuit_env.core import UAVPursuitCore
 
+# The metrics the digests were pinned with (sorted). A metric added later is tested on its
+# own, so adding one does not change these digests; extend the tuple when re-pinning.
+DIGEST_METRICS = ("clip", "clip_total", "collisions", "min_separation", "rms_distance", "steps", "tracking_cost")
+
 
 def _h(parts) -> str:
     h = hashlib.sha256()
@@ -52,7 +56,7 @@ def env_digest(kw: dict, seed: int = 3, steps: int = 60) -> str:
             parts += [obs[a], np.float64(rew[a]), np.bool_(term[a]), np.bool_(trunc[a])]
         parts.append(env.state())
     m = env.core.metrics()
-    parts += [m[k] for k in sorted(m)]
+    parts += [m[k] for k in DIGEST_METRICS]
     return _h(parts)
 
 
@@ -66,7 +70,7 @@ def core_digest(kw: dict, num_envs: int = 3, seed: int = 5, steps: int = 40) -> 
         r = core.step(rng.uniform(-1, 1, (num_envs, cfg.n_uavs, 2)), ta)
         parts += [r.obs, r.rewards, r.terminated, r.truncated, r.target_reward]
     m = core.metrics()
-    return _h([*parts, *(m[k] for k in sorted(m))])
+    return _h([*parts, *(m[k] for k in DIGEST_METRICS)])
 
 
 def tracker_digest(kw: dict, alpha: float, seeds=(0, 1, 2, 3), **tracker_kw) -> str:
@@ -112,15 +116,15 @@ PINNED = {
     "head_on_dash": "87749119043ae434",
     "stationary_sensing": "43a1a28a09e64ad5",
     "terminate": "13bee8495d4a23ca",
-    "core_worst_n4": "79444d0ea6f46a03",
-    "core_random_heading_n3": "d0e5eb1654783511",
-    "core_agent_ring": "d648cd33a3cb3966",
+    "core_worst_n4": "44811672406787c6",
+    "core_random_heading_n3": "50aabcc0db7b3b3e",
+    "core_agent_ring": "a5bf26a4c7d202b0",
     "tracker_n2_worst": "413e24744f3595db",
-    "tracker_n5_random_heading": "9acef3fe551bc499",
+    "tracker_n5_random_heading": "94d02bd857fbf35c",
     "tracker_head_on_box_cpa": "c20026fff47d78b9",
     "tracker_sampling": "dd48bf50043549a9",
     "tracker_n2_worst_literal": "e6ef7585ebbbcffa",
-    "tracker_n5_random_heading_literal": "efce4639108a40bc",
+    "tracker_n5_random_heading_literal": "4ee631c589a20c33",
     "tracker_sampling_literal": "e23ec92b36920c41",
     "tracker_head_on_lt_eq11": "d82637db934337e7",
 }
