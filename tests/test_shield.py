@@ -36,7 +36,8 @@ def synthetic_obs(cfg: UAVPursuitConfig, rng: np.random.Generator, n: int, sprea
     s = rng.uniform(cfg.v_min, cfg.v_max, n)
     phi = rng.uniform(0, 2 * np.pi, n)
     o[:, 0:2] = rng.uniform(-2000, 2000, (n, 2)) / P
-    o[:, 2:4] = rng.uniform(-60, 60, (n, 2)) / V
+    w, th = rng.uniform(0, cfg.w_max, n), rng.uniform(0, 2 * np.pi, n)  # target velocity, |w| <= w_max
+    o[:, 2:4] = np.stack((w * np.cos(th) - s, w * np.sin(th)), -1) / V  # relative to the UAV, body frame
     o[:, 4] = s / V
     o[:, 5], o[:, 6] = np.cos(phi), np.sin(phi)
     for k in range(K):

@@ -135,8 +135,10 @@ from . import observation as ob
 from .config import UAVPursuitConfig, field_docs, resolve_config
 from .core import UAVPursuitCore, real_array
 from .errors import InputError
+from .inputs import state_option
 from .observation import observation_space  # noqa: F401  (kept here for callers that look it up on env)
 from .registry import EVADER_MODES, SCENARIOS
+from .render import SingleEnvRendering
 
 TARGET = "target"
 
@@ -164,7 +166,7 @@ if __doc__:  # None under python -OO
     )
 
 
-class UAVPursuitParallelEnv(ParallelEnv):
+class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
     """PettingZoo ParallelEnv: a thin ``E = 1`` adapter over :class:`UAVPursuitCore`."""
 
     metadata = {
@@ -207,11 +209,7 @@ class UAVPursuitParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ api
     def reset(self, seed: int | None = None, options: dict | None = None):
-        state = None
-        if options is not None:
-            if not isinstance(options, dict):
-                raise InputError(f"options must be a dict or None, got {type(options)}")
-            state = options.get("state")
+        state = state_option(options)
         obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         self.agents = self.possible_agents[:]
         self._trail = [self._positions()]
@@ -300,30 +298,6 @@ class UAVPursuitParallelEnv(ParallelEnv):
             }
         return infos
 
-    def _positions(self) -> np.ndarray:
-        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
-
-    # ------------------------------------------------------------------------------ render
-    def render(self):
-        if self.render_mode is None:
-            return None
-        from .render import render_frame, show_human
-
-        frame = render_frame(
-            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
-            step=int(self.core.steps[0]),
-        )
-        if self.render_mode == "rgb_array":
-            return frame
-        self._renderer = show_human(frame, self._renderer)
-        return None
-
-    def close(self):
-        if self._renderer is not None:
-            from .render import close_human
-
-            close_human(self._renderer)
-            self._renderer = None
 
 
 def parallel_env(config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):

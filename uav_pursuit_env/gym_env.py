@@ -53,8 +53,9 @@ from gymnasium import spaces
 from .actions import UAV_ACTIONS, action_space, decode
 from .config import UAVPursuitConfig, resolve_config
 from .errors import ConfigError, InputError
-from .inputs import real_array
+from .inputs import real_array, state_option
 from .observation import observation_space
+from .render import SingleEnvRendering
 
 # This module is imported by ``import uav_pursuit_env`` (for the registration), so it keeps
 # its imports light: the batched core (numba) is imported when an env is built.
@@ -101,7 +102,7 @@ def single_uav_config(config: UAVPursuitConfig | dict | None, **overrides: Any) 
     return cfg
 
 
-class UAVTrackEnv(gym.Env):
+class UAVTrackEnv(SingleEnvRendering, gym.Env):
     """One UAV tracking the target: a ``gymnasium.Env`` over the core with ``E = N = 1``."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -122,11 +123,7 @@ class UAVTrackEnv(gym.Env):
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        state = None
-        if options is not None:
-            if not isinstance(options, dict):
-                raise InputError(f"options must be a dict or None, got {type(options)}")
-            state = options.get("state")
+        state = state_option(options)
         obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         super().reset(seed=seed)
         self._started, self._finished = True, False
@@ -167,26 +164,3 @@ class UAVTrackEnv(gym.Env):
             "step": int(m["steps"][0]),
         }
 
-    def _positions(self) -> np.ndarray:
-        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
-
-    def render(self):
-        if self.render_mode is None:
-            return None
-        from .render import render_frame, show_human
-
-        frame = render_frame(
-            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
-            step=int(self.core.steps[0]),
-        )
-        if self.render_mode == "rgb_array":
-            return frame
-        self._renderer = show_human(frame, self._renderer)
-        return None
-
-    def close(self):
-        if self._renderer is not None:
-            from .render import close_human
-
-            close_human(self._renderer)
-            self._renderer = None

@@ -53,7 +53,7 @@ from .config import UAVPursuitConfig, resolve_config
 from .core import UAVPursuitCore
 from .errors import ConfigError, InputError
 from .gym_env import uav_observation_space
-from .inputs import real_array
+from .inputs import real_array, state_option
 
 _PER_UAV = ("tracking_cost", "rms_distance", "clip", "clip_total", "cost", "episode_cost")
 _PER_ENV = ("min_separation", "collisions")
@@ -92,11 +92,7 @@ class UAVPursuitVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start new episodes in every sub-env; ``options={"state": ...}`` as in the env."""
-        state = None
-        if options is not None:
-            if not isinstance(options, dict):
-                raise InputError(f"options must be a dict or None, got {type(options)}")
-            state = options.get("state")
+        state = state_option(options)
         if seed is None:
             seed, self._first_seed = self._first_seed, None
         obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything

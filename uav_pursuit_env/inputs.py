@@ -46,3 +46,15 @@ def real_array(x, what: str) -> np.ndarray:
         got = "booleans" if kind in "iuf" else _KIND.get(kind, f"dtype {a.dtype}")
         raise InputError(f"{what} must be real numbers (ints or floats), got {got} (dtype {a.dtype})")
     return np.asarray(a, dtype=np.float64)
+
+
+def state_option(options) -> dict | None:
+    """The explicit initial state in ``reset(options=...)`` (``options["state"]``), or None.
+
+    Other option keys are ignored (PettingZoo's ``parallel_api_test`` passes arbitrary
+    ones); a non-dict ``options`` is an :class:`InputError`."""
+    if options is None:
+        return None
+    if not isinstance(options, dict):
+        raise InputError(f"options must be a dict or None, got {type(options)}")
+    return options.get("state")

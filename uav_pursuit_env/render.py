@@ -157,3 +157,31 @@ def plot_trajectories(uav_pos, target_pos, path: str | Path, title: str = "", la
         fig.savefig(path, dpi=120)
         plt.close(fig)
     return path
+
+
+class SingleEnvRendering:
+    """``render()`` and ``close()`` for the one-env adapters over the core (the PettingZoo
+    and Gymnasium envs): they keep ``self.core`` (``E = 1``), ``self.config``,
+    ``self.render_mode``, ``self._trail`` (positions so far, from :meth:`_positions`) and
+    ``self._renderer``."""
+
+    def _positions(self) -> np.ndarray:
+        """UAV positions and the target's, ``(N + 1, 2)``: one entry of the trail."""
+        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        frame = render_frame(
+            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
+            step=int(self.core.steps[0]),
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        self._renderer = show_human(frame, self._renderer)
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            close_human(self._renderer)
+            self._renderer = None
