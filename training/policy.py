@@ -146,9 +146,15 @@ def resolve_model_path(path: str | Path) -> tuple[Path, Path | None, Path]:
 
 
 class LearnedPolicy:
-    """Deterministic SB3 policy mapping observations ``(..., D)`` to actions ``(..., 2)``."""
+    """Deterministic SB3 policy mapping observations ``(..., D)`` to actions ``(..., 2)``.
 
-    def __init__(self, path: str | Path, name: str | None = None):
+    A run trained with a safety shield in the loop (``train --shield``: its ``config.yaml``
+    has a ``safety`` section naming the shield) was trained as nominal + shield, so that is
+    what it deploys: by default the policy's actions are filtered by that shield
+    (:class:`baselines.SafetyShield`, decentralised: each UAV from its own observation).
+    ``shielded=False`` gives the raw network; :attr:`shield` is the shield or ``None``."""
+
+    def __init__(self, path: str | Path, name: str | None = None, shielded: bool = True):
         model_path, vn_path, folder = resolve_model_path(path)
         shipped = _inside_pretrained(model_path)
         if shipped is not None:
@@ -176,6 +182,15 @@ class LearnedPolicy:
                 self.clip_obs, self.epsilon = float(vn.clip_obs), float(vn.epsilon)
         self.name = name or (folder.name if model_path.name == "model.zip" else model_path.stem)
         self.obs_dim = int(self.model.observation_space.shape[0])
+        self.shield = None
+        safety = self.run_config.get("safety") or {}
+        if shielded and isinstance(safety, dict) and safety.get("shield"):
+            from .safe import make_shield
+
+            cfg = self.env_config
+            if cfg is None:
+                raise InputError(f"{self.name}: a shielded run needs its env config in config.yaml")
+            self.shield = make_shield(safety["shield"], cfg, safety.get("shield_options") or {}, nominal=self.raw)
 
     @property
     def env_config(self):
@@ -197,6 +212,13 @@ class LearnedPolicy:
         )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions for ``obs (..., D)``: shielded if :attr:`shield` is set, else :meth:`raw`."""
+        if self.shield is None:
+            return self.raw(obs)
+        return self.shield.act_batch(np.asarray(obs, dtype=np.float64))
+
+    def raw(self, obs: np.ndarray) -> np.ndarray:
+        """The network's own (unshielded) actions for ``obs (..., D)``."""
         obs = np.asarray(obs, dtype=np.float64)
         if obs.shape[-1] != self.obs_dim:
             raise InputError(

@@ -177,6 +177,24 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="continue RUN_DIR from its newest intact checkpoint, with its saved settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    g = p.add_argument_group("safe learning (training.safe)")
+    g.add_argument("--shield", default=None, metavar="FILTER",
+                   help="train with baselines.SafetyShield in the loop (gatekeeper, cbf, orca, paper); "
+                        "the run's policy is then loaded shielded")
+    g.add_argument("--shield-opt", action="append", default=[], metavar="KEY=VALUE", dest="shield_opts",
+                   help="a shield option (repeatable), e.g. margin=5")
+    g.add_argument("--shield-penalty", type=float, default=None, metavar="P",
+                   help="reward penalty per shielded (changed) action (default 0)")
+    g.add_argument("--lagrangian", action="store_true",
+                   help="add -lambda * collision cost per agent-step, lambda adapted by dual ascent")
+    g.add_argument("--cost-limit", type=float, default=None, metavar="C",
+                   help="--lagrangian: the mean episode cost (collision pair-steps) to hold")
+    g.add_argument("--lagrange-lr", type=float, default=None, metavar="LR", help="--lagrangian: dual step (default 0.05)")
+    g.add_argument("--lagrange-init", type=float, default=None, metavar="L0",
+                   help="--lagrangian: initial lambda (default 0)")
+    g.add_argument("--init-from", default=None, metavar="MODEL",
+                   help="a new run starts from this model's weights and VecNormalize stats "
+                        "(a run folder, a model .zip or a pretrained name; same algo and network)")
     add_env_args(p)
 
 
@@ -246,8 +264,22 @@ def save_checkpoint(model, run_dir: Path) -> Path:
     env = model.get_env()
     if isinstance(env, VecNormalize):
         atomic_write(vecnormalize_path(ck), lambda p: env.save(str(p)))
+    _save_safe_state(env, ck)
     atomic_write(ck, lambda p: model.save(p), suffix=".zip")
     return ck
+
+
+def safe_state_path(ckpt: Path) -> Path:
+    """``safe_<steps>.json`` beside checkpoint ``ckpt_<steps>.zip`` (the Lagrange multiplier)."""
+    return Path(ckpt).with_name(Path(ckpt).stem.replace("ckpt_", "safe_") + ".json")
+
+
+def _save_safe_state(env, ck: Path) -> None:
+    from .safe import find_safe_env
+
+    safe = find_safe_env(env)
+    if safe is not None and safe.state():
+        write_json(safe_state_path(ck), safe.state())
 
 
 def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int, guard: _Interrupts, on_checkpoint):
@@ -328,16 +360,42 @@ def _make_callbacks(run_dir: Path, checkpoint_freq: int, n_uavs: int, guard: _In
             guard.disarm()  # from here on a Ctrl-C is deferred: the final save follows
             self.trained_steps = int(self.model.num_timesteps)
 
-    return EnvMetricsCallback(), Checkpointer(checkpoint_freq)
+    class SafetyCallback(BaseCallback):
+        """After each rollout: logs ``safety/intervention_rate``, ``safety/episode_cost`` and
+        ``safety/lambda``, and takes the Lagrange multiplier's dual-ascent step."""
+
+        def _on_rollout_end(self) -> None:
+            from .safe import find_safe_env
+
+            safe = find_safe_env(self.model.get_env())
+            if safe is None:
+                return
+            st = safe.pop_stats()
+            if safe.filter is not None and not math.isnan(st["intervention_rate"]):
+                self.logger.record("safety/intervention_rate", st["intervention_rate"])
+            if not math.isnan(st["episode_cost"]):
+                self.logger.record("safety/episode_cost", st["episode_cost"])
+            if safe.lagrange is not None:
+                if not math.isnan(st["episode_cost"]):
+                    safe.lagrange.update(st["episode_cost"])
+                self.logger.record("safety/lambda", safe.lagrange.lam)
+
+        def _on_step(self) -> bool:
+            return True
+
+    return EnvMetricsCallback(), Checkpointer(checkpoint_freq), SafetyCallback()
 
 
-def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
-    """The native VecEnv, wrapped in VecNormalize if asked (``True`` or a kwargs dict)."""
+def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99, safety: dict | None = None):
+    """The native VecEnv, in a :class:`training.safe.SafeVecEnv` if ``safety`` asks for a
+    shield or a Lagrangian cost, then in VecNormalize if asked (``True`` or a kwargs dict)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from uav_pursuit_env.vector import UAVPursuitVecEnv
 
     venv = UAVPursuitVecEnv(env_cfg, num_envs=n_envs, seed=seed)
+    if safety:
+        venv = safe_env(venv, env_cfg, safety)
     if normalize:
         kw = {"norm_obs": True, "norm_reward": True, "clip_obs": 10.0}
         if isinstance(normalize, dict):
@@ -348,6 +406,80 @@ def make_env(env_cfg, n_envs: int, seed: int, normalize, gamma: float = 0.99):
         except TypeError as exc:
             raise ConfigError(f"invalid normalize settings {normalize!r}: {exc}") from None
     return venv
+
+
+def resolve_safety(args: argparse.Namespace, env_cfg) -> dict[str, Any] | None:
+    """The ``safety`` section of a new run's config from the flags (checked by building
+    the shield), or ``None`` without --shield/--lagrangian."""
+    from .safe import Lagrange, make_shield, parse_shield_options
+
+    opts = parse_shield_options(args.shield_opts)
+    if args.shield is None and (opts or args.shield_penalty is not None):
+        raise ConfigError("--shield-opt and --shield-penalty need --shield")
+    lag_flags = [f for f, v in (("--cost-limit", args.cost_limit), ("--lagrange-lr", args.lagrange_lr),
+                                ("--lagrange-init", args.lagrange_init)) if v is not None]
+    if not args.lagrangian and lag_flags:
+        raise ConfigError(f"{', '.join(lag_flags)} need(s) --lagrangian")
+    if args.lagrangian and args.cost_limit is None:
+        raise ConfigError("--lagrangian needs --cost-limit")
+    if args.shield is None and not args.lagrangian:
+        return None
+    out: dict[str, Any] = {"shield": None, "shield_options": {}, "shield_penalty": 0.0, "lagrangian": None}
+    if args.shield is not None:
+        shield = make_shield(args.shield, env_cfg, opts)
+        out.update(shield=args.shield, shield_options=_plain(dict(shield.options)),
+                   shield_penalty=float(args.shield_penalty or 0.0))
+        if not math.isfinite(out["shield_penalty"]) or out["shield_penalty"] < 0:
+            raise ConfigError(f"--shield-penalty must be a finite number >= 0, got {args.shield_penalty}")
+    if args.lagrangian:
+        lag = Lagrange(cost_limit=float(args.cost_limit), lr=0.05 if args.lagrange_lr is None else float(args.lagrange_lr),
+                       lam=0.0 if args.lagrange_init is None else float(args.lagrange_init))
+        out["lagrangian"] = {"cost_limit": lag.cost_limit, "lr": lag.lr, "init": lag.lam}
+    return out
+
+
+def _plain(v):
+    """numpy scalars -> Python scalars (for YAML)."""
+    import numpy as np
+
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def safe_env(venv, env_cfg, safety: dict[str, Any]):
+    """``venv`` in the :class:`training.safe.SafeVecEnv` described by a ``safety`` section."""
+    from .safe import SafeVecEnv
+
+    filt, penalty, lag = safety_parts(env_cfg, safety)
+    return SafeVecEnv(venv, filter=filt, penalty=penalty, lagrange=lag)
+
+
+def safety_parts(env_cfg, safety: dict[str, Any]):
+    """``(filter or None, shield penalty, Lagrange or None)`` of a ``safety`` section
+    (:class:`ConfigError` if it is malformed)."""
+    from .safe import Lagrange, ShieldFilter, make_shield
+
+    if not isinstance(safety, dict):
+        raise ConfigError(f"the safety section must be a mapping, got {type(safety).__name__}")
+    unknown = sorted(set(safety) - {"shield", "shield_options", "shield_penalty", "lagrangian"})
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in the safety section")
+    filt = None
+    if safety.get("shield"):
+        filt = ShieldFilter(make_shield(safety["shield"], env_cfg, safety.get("shield_options") or {}))
+    lag = None
+    if safety.get("lagrangian"):
+        lg = safety["lagrangian"]
+        if not isinstance(lg, dict) or "cost_limit" not in lg:
+            raise ConfigError(f"the safety section's lagrangian must be a mapping with cost_limit, got {lg!r}")
+        lag = Lagrange(cost_limit=lg["cost_limit"], lr=lg.get("lr", 0.05), lam=lg.get("init", 0.0))
+    penalty = safety.get("shield_penalty") or 0.0
+    if isinstance(penalty, bool) or not isinstance(penalty, int | float) or not math.isfinite(penalty) or penalty < 0:
+        raise ConfigError(f"shield_penalty must be a finite number >= 0, got {penalty!r}")
+    return filt, float(penalty), lag
 
 
 def rollout_unit(model) -> tuple[int, str] | None:
@@ -393,6 +525,7 @@ class RunPlan:
     checkpoint: tuple[int, Path] | None = None  # resume: the one loaded (set by build_model)
     skipped: tuple[tuple[Path, str], ...] = ()  # resume: newer checkpoints that failed to load, and why
     overwrite: bool = False
+    init_from: str | None = None  # a new run: the model whose weights it starts from
 
     @property
     def resumed(self) -> bool:
@@ -463,6 +596,7 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
     seed = 0 if args.seed is None else int(args.seed)
     run_dir = Path(args.out or Path("runs") / f"{hp['algo']}_{env_cfg.n_uavs}uav_{env_cfg.evader}_s{seed}")
     _check_new_folder(run_dir, overwrite=args.overwrite)
+    safety = resolve_safety(args, env_cfg)
     resolved = {
         "env": env_cfg.to_dict(),
         "hyperparams": hp,
@@ -470,14 +604,24 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
         "command": command,
         "versions": _versions(),
     }
-    return RunPlan(run_dir, env_cfg, hp, seed, resolved, command, overwrite=bool(args.overwrite))
+    if safety is not None:
+        resolved["safety"] = safety
+    if args.init_from is not None:
+        from .policy import resolve_model_path
+
+        resolve_model_path(args.init_from)  # a missing model fails now
+        resolved["init_from"] = str(args.init_from)
+    return RunPlan(run_dir, env_cfg, hp, seed, resolved, command, overwrite=bool(args.overwrite),
+                   init_from=args.init_from)
 
 
 #: Flags that only a new run takes (``--resume`` keeps the run's own settings).
 _NEW_RUN_FLAGS = (
     ("--algo", "algo"), ("--hyperparams", "hyperparams"), ("--n-uavs", "n_uavs"), ("--evader", "evader"),
     ("--num-envs", "num_envs"), ("--seed", "seed"), ("--config", "config"), ("--set", "overrides"),
-    ("--out", "out"), ("--overwrite", "overwrite"),
+    ("--out", "out"), ("--overwrite", "overwrite"), ("--shield", "shield"), ("--shield-opt", "shield_opts"),
+    ("--shield-penalty", "shield_penalty"), ("--lagrangian", "lagrangian"), ("--cost-limit", "cost_limit"),
+    ("--lagrange-lr", "lagrange_lr"), ("--lagrange-init", "lagrange_init"), ("--init-from", "init_from"),
 )
 
 
@@ -524,6 +668,11 @@ def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
     if not cands:
         raise InputError(f"cannot resume: no checkpoint in {run_dir / 'checkpoints'}")
     resolved = {**resolved, "hyperparams": hp}
+    if resolved.get("safety") is not None:
+        try:
+            safety_parts(env_cfg, resolved["safety"])
+        except ConfigError as exc:
+            raise ConfigError(f"cannot resume: {cfg_path}: {exc}") from None
     return RunPlan(run_dir, env_cfg, hp, int(seed), resolved, command, resume=True, candidates=cands)
 
 
@@ -557,7 +706,8 @@ def build_model(plan: RunPlan):
 
     hp = plan.hyperparams
     cls = algo_class(hp["algo"])
-    venv = make_env(plan.env, hp["n_envs"], plan.seed, hp.get("normalize"), float(hp.get("gamma", 0.99)))
+    venv = make_env(plan.env, hp["n_envs"], plan.seed, hp.get("normalize"), float(hp.get("gamma", 0.99)),
+                    safety=plan.resolved.get("safety"))
     tb = str(plan.run_dir / "tb")
     if not plan.resume:
         kw = H.algo_kwargs(hp)
@@ -566,6 +716,8 @@ def build_model(plan: RunPlan):
             model = cls(policy, venv, seed=plan.seed, device="cpu", verbose=0, tensorboard_log=tb, **kw)
         except (ValueError, TypeError, AssertionError, KeyError) as exc:
             raise ConfigError(f"invalid {hp['algo'].upper()} hyperparameters: {exc}") from None
+        if plan.init_from is not None:
+            _init_from(model, plan.init_from)
         return model, plan
     raw = venv.venv if isinstance(venv, VecNormalize) else venv
     skipped: list[tuple[Path, str]] = []
@@ -575,11 +727,52 @@ def build_model(plan: RunPlan):
         except InputError as exc:
             skipped.append((path, str(exc)))
             continue
+        _restore_safe_state(model, path)
         model.set_random_seed((plan.seed + model.num_timesteps) % (MAX_SEED + 1))
         model.tensorboard_log = tb  # the saved path may be another folder's (a copied run)
         return model, replace(plan, checkpoint=(steps, path), skipped=tuple(skipped))
     why = "; ".join(f"{p.name}: {w}" for p, w in skipped)
     raise InputError(f"cannot resume: no intact checkpoint in {plan.run_dir / 'checkpoints'} ({why})")
+
+
+def _restore_safe_state(model, ckpt: Path) -> None:
+    """The Lagrange multiplier saved with checkpoint ``ckpt`` (``safe_<steps>.json``)."""
+    import json
+
+    from .safe import find_safe_env
+
+    safe = find_safe_env(model.get_env())
+    if safe is None or safe.lagrange is None:
+        return
+    path = safe_state_path(ckpt)
+    try:
+        lam = json.loads(path.read_text())["lambda"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"its Lagrange state {path.name} is missing or corrupt ({type(exc).__name__})") from None
+    if isinstance(lam, bool) or not isinstance(lam, int | float) or not math.isfinite(lam) or lam < 0:
+        raise InputError(f"its Lagrange state {path.name} holds an invalid lambda {lam!r}")
+    safe.lagrange.lam = float(lam)
+
+
+def _init_from(model, source: str) -> None:
+    """Copy ``source``'s policy weights (and its VecNormalize observation statistics) into
+    the new ``model``; :class:`ConfigError` if the networks differ."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .policy import LearnedPolicy
+
+    src = LearnedPolicy(source)
+    if type(src.model) is not type(model):
+        raise ConfigError(f"--init-from {source}: a {type(src.model).__name__} model, this run is {type(model).__name__}")
+    try:
+        model.policy.load_state_dict(src.model.policy.state_dict())
+    except RuntimeError as exc:
+        raise ConfigError(f"--init-from {source}: its network does not match this run's ({str(exc)[:200]})") from None
+    env = model.get_env()
+    if isinstance(env, VecNormalize) and src.obs_mean is not None:
+        env.obs_rms.mean = src.obs_mean.copy()
+        env.obs_rms.var = src.obs_var.copy()
+        env.obs_rms.count = 1e6  # the source's statistics, not a fresh estimate
 
 
 def write_config(plan: RunPlan) -> None:
@@ -678,8 +871,17 @@ def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None
               f"--total-timesteps {target} trains to {expected}", file=sys.stderr)
     with guard.saving():
         log = log or SegmentLog(plan, start, target, expected)
-    metrics_cb, ckpt_cb = _make_callbacks(plan.run_dir, int(hp["checkpoint_freq"]), plan.env.n_uavs, guard,
-                                          on_checkpoint=log.update)
+    from .safe import find_safe_env
+
+    safe = find_safe_env(model.get_env())
+
+    def log_update(steps: int, status: str | None = None) -> None:
+        if safe is not None and safe.lagrange is not None:
+            log.rec["lambda"] = safe.lagrange.lam  # the multiplier saved with that checkpoint
+        log.update(steps, status)
+
+    metrics_cb, ckpt_cb, safety_cb = _make_callbacks(plan.run_dir, int(hp["checkpoint_freq"]), plan.env.n_uavs, guard,
+                                                     on_checkpoint=log_update)
     ckpt_cb.trained_steps = start
     print(f"training {plan.run_dir}: {start} -> {expected if expected is not None else target} agent-steps", flush=True)
     interrupted = bool(guard.pressed)
@@ -688,7 +890,7 @@ def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None
         try:
             model.learn(
                 total_timesteps=target - start,
-                callback=[metrics_cb, ckpt_cb],
+                callback=[metrics_cb, safety_cb, ckpt_cb],
                 progress_bar=progress,
                 reset_num_timesteps=not plan.resume,
                 tb_log_name=hp["algo"],
@@ -707,7 +909,7 @@ def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None
         last = latest_checkpoint(plan.run_dir)
         if last is None or last[0] != int(model.num_timesteps):
             save_checkpoint(model, plan.run_dir)
-        log.update(int(model.num_timesteps))
+        log_update(int(model.num_timesteps))
     return Segment(start, int(model.num_timesteps), log.wall_time_s, interrupted, log)
 
 
