@@ -189,7 +189,8 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="add -lambda * collision cost per agent-step, lambda adapted by dual ascent")
     g.add_argument("--cost-limit", type=float, default=None, metavar="C",
                    help="--lagrangian: the mean episode cost (collision pair-steps) to hold")
-    g.add_argument("--lagrange-lr", type=float, default=None, metavar="LR", help="--lagrangian: dual step (default 0.05)")
+    g.add_argument("--lagrange-lr", type=float, default=None, metavar="LR",
+                   help="--lagrangian: dual step (default 0.05)")
     g.add_argument("--lagrange-init", type=float, default=None, metavar="L0",
                    help="--lagrangian: initial lambda (default 0)")
     g.add_argument("--init-from", default=None, metavar="MODEL",
@@ -432,7 +433,8 @@ def resolve_safety(args: argparse.Namespace, env_cfg) -> dict[str, Any] | None:
         if not math.isfinite(out["shield_penalty"]) or out["shield_penalty"] < 0:
             raise ConfigError(f"--shield-penalty must be a finite number >= 0, got {args.shield_penalty}")
     if args.lagrangian:
-        lag = Lagrange(cost_limit=float(args.cost_limit), lr=0.05 if args.lagrange_lr is None else float(args.lagrange_lr),
+        lag = Lagrange(cost_limit=float(args.cost_limit),
+                       lr=0.05 if args.lagrange_lr is None else float(args.lagrange_lr),
                        lam=0.0 if args.lagrange_init is None else float(args.lagrange_init))
         out["lagrangian"] = {"cost_limit": lag.cost_limit, "lr": lag.lr, "init": lag.lam}
     return out
@@ -763,7 +765,9 @@ def _init_from(model, source: str) -> None:
 
     src = LearnedPolicy(source)
     if type(src.model) is not type(model):
-        raise ConfigError(f"--init-from {source}: a {type(src.model).__name__} model, this run is {type(model).__name__}")
+        raise ConfigError(
+            f"--init-from {source}: a {type(src.model).__name__} model, this run is {type(model).__name__}"
+        )
     try:
         model.policy.load_state_dict(src.model.policy.state_dict())
     except RuntimeError as exc:
