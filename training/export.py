@@ -7,6 +7,12 @@ Copies ``model.zip``, ``vecnormalize.pkl`` (if any), ``config.yaml``/``config.js
 and throughput, so the shipped model can be reproduced with this repo's ``train``, and
 updates the model's entries in ``training/pretrained/SHA256SUMS`` (which loading checks).
 Checkpoints and TensorBoard logs stay in the run folder.
+
+``--shield FILTER [--shield-opt key=value ...]`` ships the model *with* a safety shield:
+the exported ``config.yaml`` gets a ``safety`` section naming it, so
+:class:`training.policy.LearnedPolicy` (and ``compare``) deploy the network filtered by
+:class:`baselines.SafetyShield` (the weights are unchanged; TRAINING.md says so). A run
+trained with ``train --shield`` already has that section and needs no flag.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from .policy import PRETRAINED, is_pretrained_name, write_manifest
 from .runs import read_run_config
 
 
-def export(run_dir: Path, name: str, note: str = "") -> Path:
+def export(run_dir: Path, name: str, note: str = "", shield: str | None = None,
+           shield_options: dict | None = None) -> Path:
     run_dir = Path(run_dir)
     if not (run_dir / "model.zip").exists():
         raise InputError(f"{run_dir} has no final model.zip (unfinished run?)")
@@ -32,11 +39,32 @@ def export(run_dir: Path, name: str, note: str = "") -> Path:
         raise InputError(f"{run_dir} has no train_info.json")
     if not is_pretrained_name(name):
         raise InputError(f"the export name must be a plain folder name (letters, digits, _ . -), got {name!r}")
+    added = None
+    if shield is not None:
+        from uav_pursuit_env.cli_args import env_config_from_mapping
+
+        from .safe import make_shield
+        from .train import _plain
+
+        if (cfg.get("safety") or {}).get("shield"):
+            raise InputError(f"{run_dir} was trained with shield {cfg['safety']['shield']!r}; "
+                             "export it without --shield")
+        sh = make_shield(shield, env_config_from_mapping(cfg["env"], "env section"), shield_options or {})
+        added = {"shield": shield, "shield_options": _plain(dict(sh.options)), "shield_penalty": 0.0,
+                 "lagrangian": None}
     dest = PRETRAINED / name
+    if dest.resolve() == run_dir.resolve():
+        raise InputError(f"cannot export {run_dir} onto itself")
     dest.mkdir(parents=True, exist_ok=True)
     for f in ("model.zip", "vecnormalize.pkl", "config.yaml", "config.json", "train_info.json"):
         if (run_dir / f).exists():
             shutil.copy2(run_dir / f, dest / f)
+    if added is not None:
+        import yaml
+
+        cfg = {**cfg, "safety": added}
+        (dest / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        (dest / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
     info = json.loads((run_dir / "train_info.json").read_text())
     hp = cfg["hyperparams"]
     env_changes = {k: v for k, v in cfg["env"].items() if _default(k) != v}
@@ -58,6 +86,15 @@ def export(run_dir: Path, name: str, note: str = "") -> Path:
         "",
         "The resolved env config and hyperparameters are in `config.yaml`.",
     ]
+    safety = cfg.get("safety") or {}
+    if added is not None:
+        lines += ["", f"**Shielded at export**: the weights above are unchanged; `config.yaml`'s `safety` section "
+                  f"makes `LearnedPolicy` deploy them filtered by `baselines.SafetyShield` (filter `{shield}`, "
+                  f"options `{json.dumps(added['shield_options'])}`). `LearnedPolicy(..., shielded=False)` gives the "
+                  "raw network."]
+    elif safety.get("shield") or safety.get("lagrangian"):
+        lines += ["", f"**Safe learning**: trained with `{json.dumps(safety)}` (training/safe.py); "
+                  "`LearnedPolicy` deploys it with that shield (`shielded=False`: the raw network)."]
     if note:
         lines += ["", note]
     (dest / "TRAINING.md").write_text("\n".join(lines) + "\n")
@@ -77,8 +114,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run_dir", type=Path)
     p.add_argument("name")
     p.add_argument("--note", default="")
+    p.add_argument("--shield", default=None, metavar="FILTER", help="ship the model with this SafetyShield filter")
+    p.add_argument("--shield-opt", action="append", default=[], metavar="KEY=VALUE", dest="shield_opts")
     a = p.parse_args(argv)
-    return report_errors(lambda: print(f"exported to {export(a.run_dir, a.name, a.note)}"))
+
+    def go():
+        from .safe import parse_shield_options
+
+        opts = parse_shield_options(a.shield_opts)
+        if opts and a.shield is None:
+            raise InputError("--shield-opt needs --shield")
+        print(f"exported to {export(a.run_dir, a.name, a.note, a.shield, opts)}")
+
+    return report_errors(go)
 
 
 if __name__ == "__main__":  # pragma: no cover
