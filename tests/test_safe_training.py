@@ -222,3 +222,26 @@ def test_bad_safety_flags_are_one_line_errors_and_write_nothing(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.startswith("error:") and msg in err
     assert not out.exists()
+
+
+def test_export_with_a_shield_ships_the_same_weights_behind_it(tmp_path, monkeypatch):
+    import shutil
+
+    from training import export as X
+    from training import policy as P
+
+    root = tmp_path / "pretrained"
+    root.mkdir()
+    src = P.PRETRAINED / "ppo_2uav_worst_case"
+    shutil.copytree(src, root / "ppo_2uav_worst_case")
+    shutil.copy(P.PRETRAINED / P.MANIFEST_NAME, root / P.MANIFEST_NAME)
+    monkeypatch.setattr(P, "PRETRAINED", root)
+    monkeypatch.setattr(X, "PRETRAINED", root)
+    dest = X.export(src, "shielded_copy", shield="orca", shield_options={"tau": 15})
+    assert (dest / "model.zip").read_bytes() == (src / "model.zip").read_bytes()
+    pol = P.LearnedPolicy("shielded_copy")  # verified against the updated manifest
+    assert pol.shield.filter == "orca" and pol.shield.options["tau"] == 15.0
+    assert "Shielded at export" in (dest / "TRAINING.md").read_text()
+    assert P.LearnedPolicy("shielded_copy", shielded=False).shield is None
+    with pytest.raises(InputError, match="trained with shield"):
+        X.export(dest, "again", shield="cbf")
