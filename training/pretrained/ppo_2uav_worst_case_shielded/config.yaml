@@ -67,7 +67,7 @@ safety:
   shield_options:
     grid: 17
     refine: 12
-    margin: 10.0
+    margin: 50.0
     horizon: 60.0
     neighbour: robust
     samples: 3
