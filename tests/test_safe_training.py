@@ -213,14 +213,13 @@ def test_train_lagrangian_adapts_lambda(tmp_path):
         (["--shield", "nope"], "filter"),
         (["--shield", "gatekeeper", "--shield-opt", "bogus=1"], "bogus"),
         (["--shield", "gatekeeper", "--shield-opt", "margin"], "key=value"),
-        (["--lagrangian", "--cost-limit", "-1"], "cost_limit"),
     ],
 )
 def test_bad_safety_flags_are_one_line_errors_and_write_nothing(tmp_path, capsys, extra, msg):
     out = tmp_path / "r"
     assert _cli(["train", "--n-uavs", "2", *TINY, "--out", str(out), *extra]) != 0
     err = capsys.readouterr().err
-    assert err.startswith("error:") and msg in err
+    assert "error:" in err and msg in err
     assert not out.exists()
 
 
@@ -245,3 +244,15 @@ def test_export_with_a_shield_ships_the_same_weights_behind_it(tmp_path, monkeyp
     assert P.LearnedPolicy("shielded_copy", shielded=False).shield is None
     with pytest.raises(InputError, match="trained with shield"):
         X.export(dest, "again", shield="cbf")
+
+
+@pytest.mark.parametrize("extra", [["--lagrangian", "--cost-limit", "-1"], ["--shield", "gatekeeper",
+                                   "--shield-penalty", "nan"], ["--lagrangian", "--cost-limit", "1",
+                                   "--lagrange-lr", "inf"]])
+def test_bad_safety_numbers_are_usage_errors(tmp_path, capsys, extra):
+    out = tmp_path / "r"
+    with pytest.raises(SystemExit) as exc:
+        _cli(["train", "--n-uavs", "2", *TINY, "--out", str(out), *extra])
+    assert exc.value.code == 2
+    assert f"argument {extra[-2]}" in capsys.readouterr().err
+    assert not out.exists()

@@ -97,6 +97,7 @@ from uav_pursuit_env.cli_args import (
     env_config_from_args,
     env_config_from_mapping,
     exit_status,
+    finite_float,
     out_dir,
     positive_int,
     report_errors,
@@ -183,15 +184,15 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                         "the run's policy is then loaded shielded")
     g.add_argument("--shield-opt", action="append", default=[], metavar="KEY=VALUE", dest="shield_opts",
                    help="a shield option (repeatable), e.g. margin=5")
-    g.add_argument("--shield-penalty", type=float, default=None, metavar="P",
+    g.add_argument("--shield-penalty", type=finite_float(0.0), default=None, metavar="P",
                    help="reward penalty per shielded (changed) action (default 0)")
     g.add_argument("--lagrangian", action="store_true",
                    help="add -lambda * collision cost per agent-step, lambda adapted by dual ascent")
-    g.add_argument("--cost-limit", type=float, default=None, metavar="C",
+    g.add_argument("--cost-limit", type=finite_float(0.0), default=None, metavar="C",
                    help="--lagrangian: the mean episode cost (collision pair-steps) to hold")
-    g.add_argument("--lagrange-lr", type=float, default=None, metavar="LR",
+    g.add_argument("--lagrange-lr", type=finite_float(0.0), default=None, metavar="LR",
                    help="--lagrangian: dual step (default 0.05)")
-    g.add_argument("--lagrange-init", type=float, default=None, metavar="L0",
+    g.add_argument("--lagrange-init", type=finite_float(0.0), default=None, metavar="L0",
                    help="--lagrangian: initial lambda (default 0)")
     g.add_argument("--init-from", default=None, metavar="MODEL",
                    help="a new run starts from this model's weights and VecNormalize stats "
