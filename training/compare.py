@@ -66,7 +66,7 @@ from uav_pursuit_env.results import (
 
 SUITES = Path(__file__).parent / "suites"
 DEMO_ALPHAS = (0.0, 0.01, 0.02, 0.05, 0.1)
-DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case")
+DEMO_MODELS = ("ppo_2uav_worst_case", "ppo_5uav_worst_case", "ppo_2uav_shielded", "ppo_5uav_safe")
 DEMO_SUITES = ("random_2uav", "head_on", "random_5uav")
 REF_ALPHA = 0.02
 DEFAULT_SUITE = "random_2uav"

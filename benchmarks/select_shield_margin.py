@@ -1,0 +1,55 @@
+"""Choose a SafetyShield margin for a shipped model on TRAINING seeds (not the held-out suites).
+
+For each margin, the model behind ``SafetyShield(..., margin=m)`` and the tracker at
+alpha = 0.02 (default reading) run on the same seeds; prints the paired cost ratio and
+the paired min-separation difference with 95 % BCa intervals, and the episodes with a
+collision. ``ppo_2uav_shielded`` ships the smallest margin whose separation difference has a
+lower bound above 0 on seeds 0-99:
+
+    python benchmarks/select_shield_margin.py --model ppo_2uav_worst_case --margins 50,75,100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    from uav_pursuit_env.cli_args import float_list, int_range
+
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", default="ppo_2uav_worst_case", help="shipped model name or run folder")
+    p.add_argument("--suite", default="random_2uav", help="suite whose env settings are used (not its seeds)")
+    p.add_argument("--first-seed", type=int_range(0), default=0)
+    p.add_argument("--episodes", type=int_range(2), default=100)
+    p.add_argument("--margins", type=float_list(0.0), default=[50.0, 75.0, 100.0])
+    args = p.parse_args(argv)
+
+    from baselines import CollisionAvoidanceTracker, SafetyShield
+    from training.compare import load_suite
+    from training.policy import LearnedPolicy
+    from uav_pursuit_env.config import UAVPursuitConfig
+    from uav_pursuit_env.rollout import rollout
+    from uav_pursuit_env.stats import paired_difference, paired_ratio
+
+    cfg = UAVPursuitConfig(**load_suite(args.suite)["env"])
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    ref = rollout(cfg, CollisionAvoidanceTracker(cfg, alpha=0.02).act_batch, seeds)
+    raw = LearnedPolicy(args.model, shielded=False)
+    rows = []
+    for m in args.margins:
+        res = rollout(cfg, SafetyShield(raw, cfg, margin=m).act_batch, seeds)
+        q = paired_ratio(res.tracking_cost, ref.tracking_cost)
+        d = paired_difference(res.min_separation, ref.min_separation)
+        rows.append({"margin": m, "cost_ratio": q.to_dict(), "separation_difference": d.to_dict(),
+                     "episodes_with_collision": int((res.collisions > 0).sum())})
+        n_coll = rows[-1]["episodes_with_collision"]
+        print(f"margin {m:g} m: cost ratio {q.estimate:.3f} [{q.lo:.3f}, {q.hi:.3f}], separation difference "
+              f"{d.estimate:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] m, episodes with a collision {n_coll}", flush=True)
+    print(json.dumps({"model": args.model, "seeds": [seeds[0], seeds[-1]], "rows": rows}))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
