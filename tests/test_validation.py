@@ -484,3 +484,16 @@ def test_worst_case_command_rejects_bad_input_and_otherwise_is_feasible():
     for s in (cfg.v_max * (1 + 5e-7), cfg.v_min * (1 - 5e-7)):
         vv = np.array([s, 0.0])
         assert np.all(np.isfinite(worst_case_command(y, vv, z, cfg)))
+
+
+def test_a_subnormal_safety_distance_is_rejected_not_a_nan_reward():
+    """Found by the property test above: safety_distance=5e-324 with UAVs on one spot gave
+    NaN rewards (0 * 1/5e-324). 0 still turns the penalty off."""
+    import pytest
+
+    from uav_pursuit_env.config import UAVPursuitConfig
+    from uav_pursuit_env.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="safety_distance"):
+        UAVPursuitConfig(safety_distance=5e-324)
+    assert UAVPursuitConfig(safety_distance=0.0).safety_distance == 0.0

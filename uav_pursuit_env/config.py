@@ -210,7 +210,8 @@ class UAVPursuitConfig:
     """Tracking reward ``-(d / scale)^2`` per UAV per step, ``d`` its target distance."""
     safety_distance: float = 200.0
     """Below this separation (m) a UAV pays ``sep_penalty * (1 - d_ij / safety)^2``
-    per neighbour."""
+    per neighbour; 0 turns the penalty off, otherwise it must be at least 1 mm (a
+    subnormal distance would make ``1 / safety`` infinite)."""
     sep_penalty: float = 1.0
     """Weight of the separation penalty."""
     collision_penalty: float = 10.0
@@ -277,6 +278,8 @@ class UAVPursuitConfig:
 
         # the ranges of RANGES are checked in __post_init__; these are the relations
         need(self.v_max >= self.v_min, "v_min", f"must be <= v_max={self.v_max}")
+        need(self.safety_distance == 0.0 or self.safety_distance >= 1e-3, "safety_distance",
+             "must be 0 (no separation penalty) or at least 1e-3 m")
         need(self.evader in EVADER_MODES, "evader", f"must be one of {EVADER_MODES.names()}")
         # With this, the body-frame speed constraint never admits flying backwards, so the
         # feasible set is exactly box ∩ annulus (docs/paper-notes.md §2); see
