@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     avoidable = np.array([bool(certs[s]["avoidable"]) for s in seeds])
     policies = [(f"tracker a={a.alpha:g}", CollisionAvoidanceTracker(cfg, alpha=a.alpha).act_batch)]
     policies += [(m, LearnedPolicy(m)) for m in a.models.split(",") if m.strip()]
-    res = {name: rollout(cfg, pol, seeds, evader_seed=int(suite.get("evader_seed", 0))) for name, pol in policies}
+    res = {name: rollout(cfg, pol, seeds) for name, pol in policies}
     ref = res[policies[0][0]]
     print(f"# {a.suite}: {len(seeds)} episodes, {int(avoidable.sum())} certified avoidable, "
           f"{int((~avoidable).sum())} not certified\n")

@@ -142,7 +142,7 @@ def run_suite(suite, filters, learned: bool, episodes: int | None, options: dict
     for name, nominal_name, pol, sh in rows_spec:
         rec = Recorder(pol, sh)
         t0 = time.perf_counter()
-        res = rollout(cfg, rec, seeds, evader_seed=int(suite.get("evader_seed", 0)))
+        res = rollout(cfg, rec, seeds)
         wall = time.perf_counter() - t0
         hit = res.collisions > 0
         rows.append({

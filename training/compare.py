@@ -229,7 +229,6 @@ def compare_suite(
             cfg,
             e.policy,
             seeds,
-            evader_seed=int(suite.get("evader_seed", 0)),
             record=gif,
             progress=progress,
             desc=e.name,
