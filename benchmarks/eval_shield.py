@@ -50,6 +50,7 @@ from baselines import CollisionAvoidanceTracker, SafetyShield  # noqa: E402
 from baselines.shield import FILTERS  # noqa: E402
 from uav_pursuit_env.config import UAVPursuitConfig  # noqa: E402
 from uav_pursuit_env.rollout import rollout, suite_initial_states  # noqa: E402
+from uav_pursuit_env.stats import paired_difference, paired_ratio  # noqa: E402
 
 SUITES_DIR = Path(__file__).resolve().parents[1] / "training" / "suites"
 BUNDLED = ("random_2uav", "random_2uav_random_heading", "random_5uav", "head_on")
@@ -139,12 +140,14 @@ def run_suite(suite, filters, learned: bool, episodes: int | None, options: dict
             sh = SafetyShield(nom, cfg, filter=f, **options.get(f, {}))
             rows_spec.append((f"shield:{f}({nname})", nname, sh.act_batch, sh))
     rows = []
+    samples = []  # per-episode (cost, min separation) of each row, for the paired intervals
     for name, nominal_name, pol, sh in rows_spec:
         rec = Recorder(pol, sh)
         t0 = time.perf_counter()
         res = rollout(cfg, rec, seeds)
         wall = time.perf_counter() - t0
         hit = res.collisions > 0
+        samples.append((res.tracking_cost, res.min_separation))
         rows.append({
             "policy": name,
             "nominal": nominal_name,
@@ -166,8 +169,14 @@ def run_suite(suite, filters, learned: bool, episodes: int | None, options: dict
               f"cost {rows[-1]['tracking_cost_mean'] / 1e6:8.1f}e6  sep {rows[-1]['min_separation_mean']:7.1f} "
               f"({wall:.1f} s)", flush=True)
     ref = rows[0]["tracking_cost_mean"]
-    for r in rows:
+    ref_cost, ref_sep = samples[0]
+    for r, (cost, sep) in zip(rows, samples):
         r["cost_vs_tracker_0.02"] = r["tracking_cost_mean"] / ref
+        if r is not rows[0] and len(seeds) > 1:  # paired over the same seeds, 95 % BCa intervals
+            q, d = paired_ratio(cost, ref_cost), paired_difference(sep, ref_sep)
+            r["cost_ratio_ci"] = [q.lo, q.hi]
+            r["separation_difference"] = d.estimate
+            r["separation_difference_ci"] = [d.lo, d.hi]
     return {
         "suite": suite["name"],
         "env": cfg.to_dict(),
@@ -216,7 +225,10 @@ COLUMNS = [
     ("collision_episodes_certified_avoidable", "… certified avoidable", "{}"),
     ("tracking_cost_mean", "tracking cost (1e6 m²s)", "{:.1f}"),
     ("cost_vs_tracker_0.02", "cost / tracker a=0.02", "{:.2f}"),
+    ("cost_ratio_ci", "… 95 % CI (paired)", "[{:.2f}, {:.2f}]"),
     ("min_separation_mean", "min sep mean (m)", "{:.1f}"),
+    ("separation_difference", "sep − tracker (m)", "{:+.1f}"),
+    ("separation_difference_ci", "… 95 % CI (paired)", "[{:+.1f}, {:+.1f}]"),
     ("min_separation_worst", "min sep worst (m)", "{:.1f}"),
     ("modified_fraction", "modified", "{:.1%}"),
     ("decision_time_us", "µs / decision", "{:.0f}"),
@@ -239,7 +251,7 @@ def markdown(result: dict[str, Any], command: str) -> str:
                 v = r.get(k)
                 if k == "tracking_cost_mean" and v is not None:
                     v = v / 1e6
-                vals.append("–" if v is None else fmt.format(v))
+                vals.append("–" if v is None else fmt.format(*v) if isinstance(v, list) else fmt.format(v))
             lines.append("| " + " | ".join(vals) + " |")
         lines.append("")
     if result.get("filter_timing"):
