@@ -34,7 +34,6 @@ a curve, learned policies as points, 95 % intervals as error bars) and ``anim_<p
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import dataclass
@@ -50,7 +49,7 @@ from uav_pursuit_env.cli_args import (
     out_dir,
     positive_int,
     prepare_out,
-    read_text,
+    read_json_object,
 )
 from uav_pursuit_env.errors import InputError
 from uav_pursuit_env.results import (
@@ -90,13 +89,7 @@ def load_suite(name_or_path: str | Path) -> dict[str, Any]:
         if not plain or not p.is_file():
             names = sorted(f.stem for f in SUITES.glob("*.json"))
             raise InputError(f"unknown suite {text!r}; bundled: {', '.join(names)} (or a JSON path)")
-    text = read_text(p, "suite")
-    try:
-        suite = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"suite {p} is not valid JSON: {exc}") from None
-    if not isinstance(suite, dict):
-        raise InputError(f"suite {p} must hold a JSON object, got {type(suite).__name__}")
+    suite = read_json_object(p, "suite")
     seeds = suite.get("seeds")
     if not seeds:
         raise InputError(f"suite {p} has no seeds")

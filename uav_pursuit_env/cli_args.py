@@ -245,18 +245,24 @@ def add_env_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def read_json_object(path: str | Path, what: str = "file") -> dict[str, Any]:
+    """A JSON object read from a user-given file; anything else is an :class:`InputError`."""
+    text = read_text(path, what)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{what} {path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{what} {path} must hold a JSON object, got {type(data).__name__}")
+    return data
+
+
 def _user_overrides(config: Path | None, overrides: Sequence[str]) -> tuple[dict[str, Any], dict[str, str]]:
     """The fields given by ``--config`` then ``--set``, and where each came from."""
     data: dict[str, Any] = {}
     origin: dict[str, str] = {}
     if config is not None:
-        text = read_text(config, "config file")
-        try:
-            loaded = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"config file {config} is not valid JSON: {exc}") from None
-        if not isinstance(loaded, dict):
-            raise InputError(f"config file {config} must hold a JSON object, got {type(loaded).__name__}")
+        loaded = read_json_object(config, "config file")
         data.update(loaded)
         origin.update({k: f"--config {config}" for k in loaded})
     for item in overrides:
