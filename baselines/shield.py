@@ -125,6 +125,7 @@ import numpy as np
 from numba import njit
 
 from uav_pursuit_env import dynamics as dyn
+from uav_pursuit_env.closest import closest_approach_sq
 from uav_pursuit_env.config import UAVPursuitConfig
 from uav_pursuit_env.dynamics import (
     action_to_body_xy,
@@ -145,7 +146,6 @@ BACKUP_TURNS = ("right", "left", "none")
 BACKUP_SPEEDS = ("hold", "max", "min")
 EMERGENCIES = ("maximin", "pair")
 
-_STEP_SAMPLES = 8  # interior samples bracketing the in-step minimum separation
 # emergency library: lateral command as a fraction of its limit (negative: right), each with the
 # slowest, the same and the fastest speed; held for _PLAN_STEPS steps, then the backup
 _LIB_LAT = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
@@ -335,36 +335,15 @@ def _step_min_dist(ax, ay, bx, by, cx, cy, dt, thr):  # pragma: no cover - compi
     during one zero-order-hold step: ``A`` the offset, ``B`` the relative velocity,
     ``C`` half the relative acceleration). If the triangle bound
     ``|A| - |B| dt - |C| dt²`` exceeds ``thr`` it is returned instead (the minimum is
-    then above ``thr`` and its value is not needed)."""
+    then above ``thr`` and its value is not needed). Otherwise it is the exact minimum,
+    the same function the core's metrics use (:func:`uav_pursuit_env.closest.closest_approach_sq`)."""
     c0 = ax * ax + ay * ay
     bn = math.sqrt(bx * bx + by * by)
     cn = math.sqrt(cx * cx + cy * cy)
     lb = math.sqrt(c0) - bn * dt - cn * dt * dt
     if lb > thr:
         return lb
-    c1 = 2.0 * (ax * bx + ay * by)
-    c2 = bx * bx + by * by + 2.0 * (ax * cx + ay * cy)
-    c3 = 2.0 * (bx * cx + by * cy)
-    c4 = cx * cx + cy * cy
-    best = c0
-    t_best = 0.0
-    n = _STEP_SAMPLES + 1
-    for k in range(1, n + 1):
-        t = dt * k / n
-        f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-        if f < best:
-            best, t_best = f, t
-    h = dt / n
-    a, b = max(t_best - h, 0.0), min(t_best + h, dt)
-    t = t_best
-    for _ in range(5):
-        g = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * 4.0 * c4))
-        gg = 2.0 * c2 + t * (6.0 * c3 + t * 12.0 * c4)
-        if gg <= 0.0:
-            break
-        t = min(max(t - g / gg, a), b)
-    f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-    return math.sqrt(max(min(best, f), 0.0))
+    return math.sqrt(max(closest_approach_sq(ax, ay, bx, by, cx, cy, dt), 0.0))  # exact, as the core
 
 
 @njit(cache=True, error_model="numpy")

@@ -229,8 +229,9 @@ class UAVPursuitConfig:
 
     # --- metrics --------------------------------------------------------------------------
     separation_substeps: int = 4
-    """The in-step minimum separation is bracketed by sampling this many instants inside
-    each step, then refined by Newton's method on the exact quartic (exact to rounding)."""
+    """Kept for compatibility; no longer used. The in-step minimum separation is now exact
+    without sampling: the minimum of the quartic ``|d(t)|^2`` over the step from the real
+    roots of its cubic derivative (:mod:`uav_pursuit_env.closest`)."""
 
     # --- rendering ------------------------------------------------------------------------
     render_size: int = 400

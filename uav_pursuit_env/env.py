@@ -64,8 +64,8 @@ Per UAV per step: ``-mean_{step} |y_i - z|^2 / reward_distance_scale^2`` (the ex
 step average of the squared target distance), minus ``sep_penalty * (1 - d_ij /
 safety_distance)^2`` for every other UAV closer than ``safety_distance``, minus
 ``collision_penalty`` if any is closer than ``collision_distance``. Separations are the
-exact minimum over the step (bracketed at ``separation_substeps`` inner instants, then
-refined by Newton's method on the quartic ``|d(t)|^2``). The target
+exact minimum over the step (the minimum of the quartic ``|d(t)|^2`` from the real roots
+of its cubic derivative, :mod:`uav_pursuit_env.closest`). The target
 agent receives the mean tracking term with a plus sign.
 
 Safety cost

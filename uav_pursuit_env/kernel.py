@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from .closest import closest_approach_sq
 from .dynamics import action_to_body_xy, integrate_xy, project_body_xy, rotate_to_global_xy
 from .observation import write_observation
 from .registry import EVADER_WORST_CASE
@@ -60,9 +61,6 @@ PRM_SENSING_RANGE = 10  # m (inf: unlimited)
 N_PRM = 11
 
 # --- numerics ------------------------------------------------------------------------------
-NEWTON_STEPS = 4
-"""Newton iterations on d/dt |d(t)|^2 that refine the in-step minimum separation inside the
-bracket around the best substep sample (the quartic's minimum is then exact to rounding)."""
 NOT_CHECKED = np.inf
 """In-step minimum separation recorded for a pair that the lower bound
 ``|d(t)| >= |A| - |B| t - |C| t^2`` shows to stay beyond every threshold (no penalty)."""
@@ -173,7 +171,6 @@ def separation(e, pos, vel, ux, uy, taus, prm, min_sep, dist, pair_min, hit):  #
     dt = prm[PRM_DT]
     safety, collision_distance = prm[PRM_SAFETY], prm[PRM_COLLISION_DISTANCE]
     d2c = dt * dt
-    S = taus.shape[0]
     n_hit = 0
     for i in range(N):
         hit[i] = 0
@@ -200,26 +197,8 @@ def separation(e, pos, vel, ux, uy, taus, prm, min_sep, dist, pair_min, hit):  #
             reach2 = 2.0 * ((Bx * Bx + By * By) * d2c + c4 * d2c * d2c)
             if c0 > 2.0 * (thr * thr + reach2):
                 continue
-            lo = min(c0, d2)
-            t_lo = 0.0 if c0 <= d2 else dt
-            for k in range(S - 1):
-                t = taus[k]
-                f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-                if f < lo:
-                    lo, t_lo = f, t
-            # refine: Newton on d/dt |d(t)|^2 inside the bracket around the best sample,
-            # so a pass between two samples is not missed (exact to rounding)
-            h = dt / S
-            a, b = max(t_lo - h, 0.0), min(t_lo + h, dt)
-            t = t_lo
-            for _ in range(NEWTON_STEPS):
-                g = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * 4.0 * c4))
-                gg = 2.0 * c2 + t * (6.0 * c3 + t * 12.0 * c4)
-                if gg <= 0.0:
-                    break
-                t = min(max(t - g / gg, a), b)
-            f = c0 + t * (c1 + t * (c2 + t * (c3 + t * c4)))
-            lo = max(min(lo, f), 0.0)
+            # the exact minimum over the step (roots of the cubic derivative, closest.py)
+            lo = max(closest_approach_sq(Ax, Ay, Bx, By, Cx, Cy, dt), 0.0)
             dmin = math.sqrt(lo)
             pair_min[i, j] = dmin
             if dmin < min_sep[e]:
