@@ -19,8 +19,6 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -30,6 +28,7 @@ import numpy as np  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import uav_pursuit_env  # noqa: E402, F401  (registers the ids)
+from benchmarks.common import machine, write_result  # noqa: E402
 
 ENV_ID = "uav_pursuit/UAVTrack-v0"
 
@@ -71,16 +70,13 @@ def main(argv=None) -> int:
         "repeats": args.repeats,
         "raw": {"native": nat, "sync": syn},
         "gymnasium": gym.__version__,
-        "machine": platform.processor() or platform.machine(),
-        "cores": os.cpu_count(),
+        "machine": machine(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"{ENV_ID}, {args.num_envs} sub-envs{'':14s} {'median':>14s}")
     print(f"{'UAVPursuitVectorEnv (vector_entry_point)':52s} {med(nat):>11,.0f} steps/s")
     print(f"{'SyncVectorEnv of UAVTrackEnv (sync)':52s} {med(syn):>11,.0f} steps/s")
     print(f"ratio native / sync: {result['ratio_native_vs_sync']:.0f}x")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

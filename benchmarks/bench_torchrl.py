@@ -25,13 +25,13 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
+
+from benchmarks.common import machine, write_result  # noqa: E402
 
 CFG = {"n_uavs": 2, "evader": "worst_case"}
 
@@ -93,16 +93,13 @@ def main(argv=None) -> int:
         "wrapper_steps": args.wrapper_steps,
         "raw": {"native": nat, "wrapper": wrap},
         "versions": {"torch": torch.__version__, "torchrl": torchrl.__version__, "tensordict": tensordict.__version__},
-        "machine": platform.processor() or platform.machine(),
-        "cores": os.cpu_count(),
+        "machine": machine(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'TorchRL rollout (2 UAVs, worst case)':52s} {'median':>14s}")
     print(f"{f'UAVPursuitTorchRLEnv(num_envs={args.num_envs})':52s} {med(nat):>11,.0f} env-steps/s")
     print(f"{'PettingZooWrapper(parallel_env())':52s} {med(wrap):>11,.0f} env-steps/s")
     print(f"ratio native / PettingZooWrapper: {result['ratio_native_vs_wrapper']:.0f}x  (goal >= 100x)")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 
