@@ -1,4 +1,4 @@
-"""The paper's experiments with the scripted tracker (NOTES §4).
+"""The paper's experiments with the scripted tracker (docs/paper-notes.md §4).
 
 * :func:`evaluate`: the tracker over a seeded scenario suite (a table of metrics);
 * :func:`head_on`: Fig. 2, two UAVs 1 km apart head-on, target still then dashing +x;
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -20,18 +22,23 @@ import numpy as np
 from uav_pursuit_env import UAVPursuitConfig
 from uav_pursuit_env.results import (
     COST_UNIT,
-    TABLE_NOTE,
+    SUMMARY_FIELDS,
+    add_statistics,
+    certificate_class,
     cost_in_unit,
-    markdown_table,
     plot_cost_vs_separation,
+    summary_markdown,
     tracker_label,
     write_csv,
+    write_json,
 )
 from uav_pursuit_env.rollout import RolloutResult, episode_frames, rollout
 
 from .tracker import CollisionAvoidanceTracker
 
 PAPER_ALPHAS = tuple(np.round(np.arange(0.0, 0.0951, 0.005), 3))
+#: The reference of every paired comparison: the tracker at the paper's alpha.
+REF_ALPHA = 0.02
 
 
 def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
@@ -56,20 +63,43 @@ def episode_rows(res: RolloutResult, **extra) -> list[dict]:
 
 # ------------------------------------------------------------------------------ evaluate
 def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
-             solver: str = "exact", line_search: str = "exact", progress: bool = True) -> list[dict]:
+             solver: str = "exact", line_search: str = "exact", progress: bool = True, certify: bool = True,
+             **tracker_kw) -> list[dict]:
     """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/Markdown and the
-    cost-versus-separation plot; return the summary rows."""
-    summaries, rows = [], []
+    cost-versus-separation plot; return the summary rows. ``tracker_kw`` (e.g. ``centre``,
+    ``escape``, ``activation``, ``budget``) go to the tracker.
+
+    Every row has the 95 % bootstrap intervals of the mean cost and mean minimum separation
+    and, if ``alpha = 0.02`` is among ``alphas``, the paired cost ratio and separation
+    difference against it (:func:`uav_pursuit_env.results.add_statistics`). With ``certify``,
+    each episode's avoidability certificate (:mod:`uav_pursuit_env.safety`, computed once and
+    cached in ``out/certificates.json``) splits the episodes with a collision into certified
+    avoidable and not certified."""
+    from uav_pursuit_env.safety import certificates_for_episodes
+
+    classes, notes = None, []
+    if certify:
+        certs, where = certificates_for_episodes(cfg, seeds, cache=out / "certificates.json")
+        classes = [certificate_class(c) for c in certs]
+        notes.append(f"Certificates: {where}.")
+    summaries, results, rows = [], [], []
     for a in alphas:
-        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0)
-        res = rollout(cfg, pol, seeds, progress=progress, desc=f"alpha={a}")
+        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
+        res = rollout(cfg, pol, seeds, progress=progress, desc=tracker_label(a))
         summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
-        rows += episode_rows(res, alpha=a)
+        results.append(res)
+        ep = episode_rows(res, alpha=a)
+        if classes is not None:
+            for r, c in zip(ep, classes):
+                r["certificate"] = c
+        rows += ep
+    ref = tracker_label(REF_ALPHA)
+    add_statistics(summaries, results, ref, classes)
     write_csv(out / "episodes.csv", rows)
-    write_csv(out / "summary.csv", summaries)
-    (out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    write_csv(out / "summary.csv", summaries, SUMMARY_FIELDS)
+    write_json(out / "summary.json", [{k: r.get(k) for k in SUMMARY_FIELDS} for r in summaries])
     title = f"the tracker on {len(seeds)} episodes"
-    (out / "summary.md").write_text(f"# {title}\n\n{TABLE_NOTE}\n\n{markdown_table(summaries)}\n")
+    (out / "summary.md").write_text(summary_markdown(title, summaries, ref, classes, notes))
     plot_cost_vs_separation(summaries, out / "cost_vs_separation.png", title)
     return summaries
 
@@ -89,7 +119,8 @@ def fine_separation(pos, vel, dt: float, per_step: int = 200):
 def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif: bool = True,
             every: int = 1, **tracker_kw) -> list[dict]:
     """Run Fig. 2 at each ``alpha``; trajectory plot, GIF and closest distance.
-    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``, ``activation``, ``budget``)
+    go to the tracker."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -115,7 +146,7 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
         }
         results.append(row)
         plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], None, ax=ax,
-                          title=f"α = {a}: closest distance {row['closest_distance_m']:.0f} m")
+                          title=f"{tracker_label(a)}: closest distance {row['closest_distance_m']:.0f} m")
         j = min(int(round(t_fine[k] / cfg.dt)), len(res.uav_pos) - 1)
         ax.plot(*res.uav_pos[j, 0].T, "k:", lw=1)
         write_csv(out / f"trajectory_alpha{a}.csv", [
@@ -153,20 +184,25 @@ def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th:
           workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True,
           **tracker_kw) -> dict:
     """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere.
-    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``) go to the tracker."""
+    ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``, ``activation``, ``budget``)
+    go to the tracker."""
     from tqdm.auto import tqdm
 
     seeds = list(range(seed0, seed0 + runs))
     jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search, dict(tracker_kw)) for n in cfgs for a in alphas]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     results = []
+    tty = progress and sys.stderr.isatty()  # a log gets one summary line instead of a bar
+    t0 = time.perf_counter()
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", disable=not progress):
+            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", unit="job", disable=not tty):
                 results.append(r)
     else:
-        for j in tqdm(jobs, desc="sweep", disable=not progress):
+        for j in tqdm(jobs, desc="sweep", unit="job", disable=not tty):
             results.append(_sweep_job(j))
+    if progress and not tty:
+        print(f"sweep: {len(jobs)} jobs of {runs} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     rows, per_run = [], []
     for n, a, ms, cost, coll in results:
         rows.append({
@@ -213,7 +249,7 @@ def _sweep_plot(rows, path: Path, n: int) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ax.errorbar(a, m, yerr=s, fmt="o-", capsize=3, color="tab:blue", label="min separation, mean ± 1σ")
     if len(rows) and rows[0]["alpha"] == 0.0:
-        ax.axhline(m[0], color="tab:blue", ls=":", lw=1, label="α = 0 mean")
+        ax.axhline(m[0], color="tab:blue", ls=":", lw=1, label=f"{tracker_label(0.0)} mean")
     ax.set_xlabel("α")
     ax.set_ylabel("minimum inter-UAV distance [m]", color="tab:blue")
     ax2 = ax.twinx()

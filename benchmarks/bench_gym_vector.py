@@ -19,10 +19,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -31,6 +28,7 @@ import numpy as np  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import uav_pursuit_env  # noqa: E402, F401  (registers the ids)
+from benchmarks.common import machine, one_numba_thread, write_result  # noqa: E402
 
 ENV_ID = "uav_pursuit/UAVTrack-v0"
 
@@ -42,12 +40,6 @@ def step_rate(envs, steps: int) -> float:
     for k in range(steps):
         envs.step(acts[k % 16])
     return steps * envs.num_envs / (time.perf_counter() - t0)
-
-
-if __package__ in (None, ""):  # run as a script from a checkout: the repo root holds the packages
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.common import one_numba_thread  # noqa: E402
 
 
 @one_numba_thread
@@ -79,16 +71,13 @@ def main(argv=None) -> int:
         "repeats": args.repeats,
         "raw": {"native": nat, "sync": syn},
         "gymnasium": gym.__version__,
-        "machine": platform.processor() or platform.machine(),
-        "cores": os.cpu_count(),
+        "machine": machine(),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"{ENV_ID}, {args.num_envs} sub-envs{'':14s} {'median':>14s}")
     print(f"{'UAVPursuitVectorEnv (vector_entry_point)':52s} {med(nat):>11,.0f} steps/s")
     print(f"{'SyncVectorEnv of UAVTrackEnv (sync)':52s} {med(syn):>11,.0f} steps/s")
     print(f"ratio native / sync: {result['ratio_native_vs_sync']:.0f}x")
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

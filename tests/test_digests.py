@@ -19,6 +19,10 @@ import pytest
 import uav_pursuit_env as U
 from uav_pursuit_env.core import UAVPursuitCore
 
+# The metrics the digests were pinned with (sorted). A metric added later is tested on its
+# own, so adding one does not change these digests; extend the tuple when re-pinning.
+DIGEST_METRICS = ("clip", "clip_total", "collisions", "min_separation", "rms_distance", "steps", "tracking_cost")
+
 
 def _h(parts) -> str:
     h = hashlib.sha256()
@@ -52,7 +56,7 @@ def env_digest(kw: dict, seed: int = 3, steps: int = 60) -> str:
             parts += [obs[a], np.float64(rew[a]), np.bool_(term[a]), np.bool_(trunc[a])]
         parts.append(env.state())
     m = env.core.metrics()
-    parts += [m[k] for k in sorted(m)]
+    parts += [m[k] for k in DIGEST_METRICS]
     return _h(parts)
 
 
@@ -66,7 +70,7 @@ def core_digest(kw: dict, num_envs: int = 3, seed: int = 5, steps: int = 40) -> 
         r = core.step(rng.uniform(-1, 1, (num_envs, cfg.n_uavs, 2)), ta)
         parts += [r.obs, r.rewards, r.terminated, r.truncated, r.target_reward]
     m = core.metrics()
-    return _h([*parts, *(m[k] for k in sorted(m))])
+    return _h([*parts, *(m[k] for k in DIGEST_METRICS)])
 
 
 def tracker_digest(kw: dict, alpha: float, seeds=(0, 1, 2, 3), **tracker_kw) -> str:
@@ -86,12 +90,23 @@ CORE_CASES = {
     "core_agent_ring": {"n_uavs": 2, "scenario": "ring", "evader": "agent"},
 }
 
+LITERAL = {"centre": "centroid", "escape": "position"}  # the literal reading (the default before issue 7)
+
 TRACKER_CASES = {
     "tracker_n2_worst": ({"n_uavs": 2, "max_cycles": 50}, 0.02, {}),
     "tracker_n5_random_heading": ({"n_uavs": 5, "evader": "random_heading", "max_cycles": 50}, 0.02, {}),
     "tracker_head_on_box_cpa": ({"scenario": "head_on", "evader": "stationary_then_dash"}, 0.02,
                                 {"centre": "box", "escape": "cpa"}),
     "tracker_sampling": ({"n_uavs": 3, "max_cycles": 20}, 0.05, {"solver": "sampling", "line_search": "sampling"}),
+    # the literal reading, pinned to the digests the default had before it changed
+    "tracker_n2_worst_literal": ({"n_uavs": 2, "max_cycles": 50}, 0.02, LITERAL),
+    "tracker_n5_random_heading_literal": ({"n_uavs": 5, "evader": "random_heading", "max_cycles": 50}, 0.02,
+                                          LITERAL),
+    "tracker_sampling_literal": ({"n_uavs": 3, "max_cycles": 20}, 0.05,
+                                 {"solver": "sampling", "line_search": "sampling", **LITERAL}),
+    # the paper's two ambiguities (docs/paper-notes.md §3.2, §3.6)
+    "tracker_head_on_lt_eq11": ({"scenario": "head_on", "evader": "stationary_then_dash"}, 0.02,
+                                {"activation": "lt", "budget": "eq11"}),
 }
 
 PINNED = {
@@ -101,13 +116,17 @@ PINNED = {
     "head_on_dash": "cc71aa1d0ce32b57",
     "stationary_sensing": "43a1a28a09e64ad5",
     "terminate": "13bee8495d4a23ca",
-    "core_worst_n4": "4b43ed8afadebbe3",
-    "core_random_heading_n3": "6649b4c6cfc4580b",
-    "core_agent_ring": "f946006122b33659",
-    "tracker_n2_worst": "5366b1a5a60a112e",
-    "tracker_n5_random_heading": "d582997e600d7329",
+    "core_worst_n4": "47d0ecc2f5828945",
+    "core_random_heading_n3": "3b4b6950abf60b0b",
+    "core_agent_ring": "60f1d542af11d15f",
+    "tracker_n2_worst": "413e24744f3595db",
+    "tracker_n5_random_heading": "2d199d555ebd309f",
     "tracker_head_on_box_cpa": "58ff16ec0223ad94",
-    "tracker_sampling": "82f86f81de3ee536",
+    "tracker_sampling": "f4f3423fc3ac8975",
+    "tracker_n2_worst_literal": "5366b1a5a60a112e",
+    "tracker_n5_random_heading_literal": "8227062137140555",
+    "tracker_sampling_literal": "82f86f81de3ee536",
+    "tracker_head_on_lt_eq11": "d82637db934337e7",
 }
 
 

@@ -1,5 +1,8 @@
-"""Exact separation, cell lists, neighbour slots and parallel stepping (uav_pursuit_env.spatial,
-uav_pursuit_env.kernel, uav_pursuit_env.parallel): against brute force and dense checks."""
+"""Swarm scale and threads (uav_pursuit_env.spatial, uav_pursuit_env.kernel,
+uav_pursuit_env.parallel): the pruned, cell-listed step against brute force, neighbour
+slots, bit-identity across search paths and thread counts, fork safety, large builds; and
+the closest approach (uav_pursuit_env.closest, see also test_closest.py) over many scales
+and in degenerate motions."""
 
 from __future__ import annotations
 
@@ -13,8 +16,8 @@ from hypothesis import strategies as st
 
 from uav_pursuit_env import UAVPursuitConfig, UAVPursuitCore, parallel
 from uav_pursuit_env import observation as ob
+from uav_pursuit_env.closest import closest_approach_sq
 from uav_pursuit_env.errors import InputError
-from uav_pursuit_env.spatial import closest_approach_sq
 
 EPS = np.finfo(float).eps
 H = 2.0  # the default step
@@ -47,26 +50,6 @@ def exact(A, B, C, h=H):
 # ------------------------------------------------------------------------------------------
 # the closest approach within a step
 # ------------------------------------------------------------------------------------------
-def test_issue_12_close_pass_is_exact():
-    """The close pass the old sampled + Newton minimum overestimated (0.2208 m instead of
-    0.0075 m), through the env: the reported minimum is the dense one."""
-    cfg = UAVPursuitConfig(n_uavs=2, evader="stationary")
-    core = UAVPursuitCore(cfg, num_envs=1, num_threads=1)
-    core.reset(state={
-        "uav_pos": [[0.0, 0.0], [0.33181456751629845, 0.06706158219192496]],
-        "uav_vel": [[28.48975466260525, 0.0], [25.684155983099306, -0.6083031713284651]],
-        "target_pos": [500.0, 500.0],
-    })
-    y0, v0 = core.pos[0].copy(), core.vel[0].copy()
-    core.step(np.array([[[-0.1338, -0.0142], [0.7754, 0.7265]]]))
-    u = core.accel[0]
-    ref = dense_min(y0[1] - y0[0], v0[1] - v0[0], 0.5 * (u[1] - u[0]), cfg.dt)
-    got = core.metrics()["min_separation"][0]
-    assert got <= ref + 1e-12
-    assert got == pytest.approx(ref, rel=1e-6)
-    assert got < 0.0075
-
-
 unit = st.floats(-1.0, 1.0, allow_subnormal=False)
 vec = st.tuples(unit, unit)
 TINY = 1e-150  # squares of smaller distances underflow: below any physical meaning
@@ -84,23 +67,6 @@ def test_closest_approach_matches_a_dense_check(A, B, C, sa, sb, sc, h):
     s = scale(A, B, C, h)
     assert got <= ref + 8 * EPS * s + TINY
     assert got >= ref - 1e-7 * s - TINY
-
-
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(t_star=st.floats(0.0, 1.0), miss=vec, ms=st.sampled_from([0.0, 1e-9, 1e-6, 1e-3, 0.01, 0.2, 5.0]),
-       B=vec, C=vec, sb=st.sampled_from([1.0, 10.0, 80.0]), sc=st.sampled_from([0.0, 0.5, 5.0, 20.0]))
-def test_adversarial_close_passes_are_found(t_star, miss, ms, B, C, sb, sc):
-    """Passes built to come within ``|m|`` (down to 0) at a chosen instant, with fast
-    relative motion and curvature: the minimum found is at most ``|m|`` and matches the
-    dense check."""
-    B, C = sb * np.array(B), sc * np.array(C)
-    m = ms * np.array(miss)
-    t = t_star * H
-    A = m - B * t - C * t * t  # so that d(t) = m
-    got = exact(A, B, C)
-    s = scale(A, B, C, H)
-    assert got <= np.linalg.norm(m) + 8 * EPS * s + TINY
-    assert got <= dense_min(A, B, C, H) + 8 * EPS * s + TINY
 
 
 def test_closest_approach_degenerate_motions():

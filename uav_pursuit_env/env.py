@@ -9,13 +9,14 @@ Stable-Baselines3 VecEnv over the same batched core.
 =====================  ==========================================================
 Import                 ``from uav_pursuit_env import uav_pursuit_v0``
 Registered as          ``pettingzoo.make("parallel", "uav_pursuit/UAVPursuit-v0")``
-Actions                continuous
+Actions                continuous (default) or discrete (``continuous_actions=False``)
 Parallel API           yes
 Manual control         no
 Agents                 ``uav_0 … uav_{N-1}`` (+ ``target`` when ``evader="agent"``)
 Agents count           ``n_uavs`` (+1)
-Action shape           ``(2,)``
-Action values          ``Box(-1, 1, (2,), float32)``
+Action shape           ``(2,)``; discrete: ``()``
+Action values          ``Box(-1, 1, (2,), float32)``; discrete: ``Discrete(15)``
+                       (``target``: ``Discrete(9)``)
 Observation shape      ``(7 + 5K,)``, ``K = min(k_neighbors, n_uavs - 1)``
                        (``target``: ``(2 + 4 n_uavs,)``)
 Observation values     ``Box`` float32, scaled to O(1); finite bounds where known
@@ -32,11 +33,20 @@ expect. The command is then projected onto the feasible set of the step (turn ra
 eq. 7, and the speed band after the step, eq. 6; see :mod:`uav_pursuit_env.dynamics`):
 the lateral part is clipped first, then the longitudinal part. The acceleration actually
 applied (global frame, m/s²) is ``infos[agent]["accel"]`` and the size of the correction
-``infos[agent]["clip"]``. NaN/inf, a wrong shape, a missing or unknown agent key raise
-``ValueError`` and leave the env unchanged.
+``infos[agent]["clip"]``. An action must hold real numbers (Python ints and floats, NumPy
+integer and floating dtypes of any width); strings (numeric ones too), booleans, complex
+numbers, ``None``, NaN/inf, a wrong shape, a missing or unknown agent key raise
+``InputError`` (a ``ValueError``) and leave the env unchanged.
 
 The ``target`` agent (``evader="agent"``) commands its velocity in the global frame:
 ``w = w_max * a`` with ``a`` clipped to the unit disc.
+
+With ``continuous_actions=False`` an action is an index into a fixed grid of these
+normalised commands (15 for a UAV, longitudinal ``{-1, 0, 1}`` × lateral ``{-1, -0.5, 0,
+0.5, 1}``, index 0 the zero command; 9 for the target: stand still or one of 8 headings
+at ``w_max``), turned into the continuous command before the core steps; the tables are
+in :mod:`uav_pursuit_env.actions`. A non-integer or out-of-range index raises
+``InputError``.
 
 Observations
 ------------
@@ -54,16 +64,26 @@ Per UAV per step: ``-mean_{step} |y_i - z|^2 / reward_distance_scale^2`` (the ex
 step average of the squared target distance), minus ``sep_penalty * (1 - d_ij /
 safety_distance)^2`` for every other UAV closer than ``safety_distance``, minus
 ``collision_penalty`` if any is closer than ``collision_distance``. Separations are the
-exact minimum over the step of the quartic ``|d(t)|^2``, from the real roots of its
-derivative (:mod:`uav_pursuit_env.spatial`). The target agent receives the mean tracking
-term with a plus sign.
+exact minimum over the step (the minimum of the quartic ``|d(t)|^2`` from the real roots
+of its cubic derivative, :mod:`uav_pursuit_env.closest`). The target
+agent receives the mean tracking term with a plus sign.
+
+Safety cost
+-----------
+``infos[agent]["cost"]`` is the step's safety cost, the Safety-Gymnasium convention (a
+non-negative float per agent per step, to be kept below a budget by constrained RL):
+``1.0`` if the UAV came within ``collision_distance`` of another UAV at any instant of the
+step (the exact in-step minimum separation, the same test as the collision penalty),
+else ``0.0``; ``0.0`` after ``reset`` and always for the ``target`` agent.
+``infos[agent]["episode_cost"]`` is its sum over the episode so far, the number of steps
+the UAV spent in a collision (the core's metric ``episode_cost``).
 
 Metrics (``infos``, every step; computed independently of the reward)
 ---------------------------------------------------------------------
 ``tracking_cost`` (∫|y-z|² dt, eq. 1, m²·s, per UAV), ``rms_distance`` (m),
 ``min_separation`` (closest inter-UAV distance so far, m), ``collisions`` (UAV pairs
 below ``collision_distance``, summed over steps), ``clip`` and ``clip_total``
-(m/s²), ``accel`` (applied acceleration), ``step``.
+(m/s²), ``accel`` (applied acceleration), ``cost`` and ``episode_cost`` (above), ``step``.
 
 Arguments
 ---------
@@ -84,9 +104,11 @@ Scenarios (``scenario``; :data:`uav_pursuit_env.registry.SCENARIOS`):
 
 @SCENARIOS@
 
-``reset(seed=None, options=None)``: ``options={"state": {"uav_pos": (N, 2), "uav_vel":
+``reset(seed=None, options=None)``: ``seed`` (an int ``>= 0``) fixes the episode: its
+initial state and every random draw of its evader come from ``default_rng(seed)``
+(:mod:`uav_pursuit_env.seeding`); ``options={"state": {"uav_pos": (N, 2), "uav_vel":
 (N, 2), "target_pos": (2,), "target_vel": (2,)}}`` starts from an explicit state (speeds
-must lie in ``[v_min, v_max]``); other option keys are ignored.
+must lie in ``[v_min, v_max]``, coordinates within ±1e9 m); other option keys are ignored.
 
 Episode end
 -----------
@@ -108,11 +130,15 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
+from . import actions as act_sets
 from . import observation as ob
 from .config import UAVPursuitConfig, field_docs, resolve_config
-from .core import UAVPursuitCore
+from .core import UAVPursuitCore, real_array
+from .errors import InputError
+from .inputs import state_option
 from .observation import observation_space  # noqa: F401  (kept here for callers that look it up on env)
 from .registry import EVADER_MODES, SCENARIOS
+from .render import SingleEnvRendering
 
 TARGET = "target"
 
@@ -140,7 +166,7 @@ if __doc__:  # None under python -OO
     )
 
 
-class UAVPursuitParallelEnv(ParallelEnv):
+class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
     """PettingZoo ParallelEnv: a thin ``E = 1`` adapter over :class:`UAVPursuitCore`."""
 
     metadata = {
@@ -153,19 +179,19 @@ class UAVPursuitParallelEnv(ParallelEnv):
     def __init__(self, config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
         self.config = cfg = resolve_config(config, **overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise InputError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.core = UAVPursuitCore(cfg, num_envs=1)
         self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
         self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
         self.agents: list[str] = []
         uav_obs = ob.observation_space(cfg)
-        act = ob.action_space()
+        act = act_sets.action_space(cfg)  # created once: checkers compare space identity
         self.observation_spaces = {a: uav_obs for a in self.uav_agents}
         self.action_spaces = {a: act for a in self.uav_agents}
         if cfg.agent_target:
             self.observation_spaces[TARGET] = ob.target_observation_space(cfg)
-            self.action_spaces[TARGET] = ob.action_space()
+            self.action_spaces[TARGET] = act_sets.target_action_space(cfg)
         self.state_space = ob.state_space(cfg)
         self._renderer = None
         self._trail: list[np.ndarray] = []
@@ -183,16 +209,8 @@ class UAVPursuitParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ api
     def reset(self, seed: int | None = None, options: dict | None = None):
-        state = None
-        if options is not None:
-            if not isinstance(options, dict):
-                raise ValueError(f"options must be a dict or None, got {type(options)}")
-            state = options.get("state")
-            if state is not None:
-                self.core.check_state(state)  # validate before reseeding anything
-        if seed is not None:
-            self.core.seed(seed)
-        obs = self.core.reset(state=state)
+        state = state_option(options)
+        obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         self.agents = self.possible_agents[:]
         self._trail = [self._positions()]
         return self._obs_dict(obs), self._info_dict()
@@ -222,11 +240,11 @@ class UAVPursuitParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _check_actions(self, actions):
         if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict agent -> action, got {type(actions)}")
+            raise InputError(f"actions must be a dict agent -> action, got {type(actions)}")
         missing = [ag for ag in self.agents if ag not in actions]
         unknown = [ag for ag in actions if ag not in self.agents]
         if missing or unknown:
-            raise ValueError(f"actions: missing agents {missing}, unknown agents {unknown}")
+            raise InputError(f"actions: missing agents {missing}, unknown agents {unknown}")
         arr = np.empty((1, self.config.n_uavs, 2))
         for i, ag in enumerate(self.uav_agents):
             arr[0, i] = self._one_action(ag, actions[ag])
@@ -234,13 +252,15 @@ class UAVPursuitParallelEnv(ParallelEnv):
         self.core.check_actions(arr)
         return arr, ta
 
-    @staticmethod
-    def _one_action(agent, act) -> np.ndarray:
-        x = np.asarray(act, dtype=np.float64)
+    def _one_action(self, agent, act) -> np.ndarray:
+        if not self.config.continuous_actions:  # an index into the table (uav_pursuit_env.actions)
+            table = act_sets.TARGET_ACTIONS if agent == TARGET else act_sets.UAV_ACTIONS
+            return act_sets.decode(act, table, shape=(), what=f"action of {agent!r}")
+        x = real_array(act, f"action of {agent!r}")
         if x.shape != (2,):
-            raise ValueError(f"action of {agent!r} must have shape (2,), got {x.shape}")
+            raise InputError(f"action of {agent!r} must have shape (2,), got {x.shape}")
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"action of {agent!r} must be finite, got {x}")
+            raise InputError(f"action of {agent!r} must be finite, got {x}")
         return x
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -259,6 +279,8 @@ class UAVPursuitParallelEnv(ParallelEnv):
                 "accel": self.core.accel[0, i].copy(),
                 "clip": float(m["clip"][0, i]),
                 "clip_total": float(m["clip_total"][0, i]),
+                "cost": float(m["cost"][0, i]),
+                "episode_cost": float(m["episode_cost"][0, i]),
                 "tracking_cost": float(m["tracking_cost"][0, i]),
                 "rms_distance": float(m["rms_distance"][0, i]),
                 "min_separation": ms,
@@ -267,6 +289,8 @@ class UAVPursuitParallelEnv(ParallelEnv):
             }
         if self.config.agent_target:
             infos[TARGET] = {
+                "cost": 0.0,
+                "episode_cost": 0.0,
                 "tracking_cost": float(m["tracking_cost"][0].mean()),
                 "min_separation": ms,
                 "collisions": coll,
@@ -274,30 +298,6 @@ class UAVPursuitParallelEnv(ParallelEnv):
             }
         return infos
 
-    def _positions(self) -> np.ndarray:
-        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
-
-    # ------------------------------------------------------------------------------ render
-    def render(self):
-        if self.render_mode is None:
-            return None
-        from .render import render_frame, show_human
-
-        frame = render_frame(
-            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
-            step=int(self.core.steps[0]),
-        )
-        if self.render_mode == "rgb_array":
-            return frame
-        self._renderer = show_human(frame, self._renderer)
-        return None
-
-    def close(self):
-        if self._renderer is not None:
-            from .render import close_human
-
-            close_human(self._renderer)
-            self._renderer = None
 
 
 def parallel_env(config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):

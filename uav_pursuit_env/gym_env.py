@@ -28,11 +28,16 @@ core; ``"sync"``/``"async"`` build Gymnasium's own vector envs of :class:`UAVTra
 Spaces, reward and episode end are the PettingZoo env's for one UAV (see
 :mod:`uav_pursuit_env.env`): observation ``Box((7,), float32)`` (target relative position
 and velocity in the body frame, own speed, own heading; no neighbour slots with one UAV),
-action ``Box(-1, 1, (2,), float32)``, reward ``-mean_step |y - z|^2 /
+action ``Box(-1, 1, (2,), float32)`` (``Discrete(15)`` with ``continuous_actions=False``,
+:mod:`uav_pursuit_env.actions`), reward ``-mean_step |y - z|^2 /
 reward_distance_scale^2``, truncation after ``max_cycles`` steps. ``info`` holds the episode
 metrics so far (``tracking_cost``, ``rms_distance``, ``clip``, ``clip_total``, ``accel``,
-``step``). The id fixes ``n_uavs=1`` and the evader as keyword overrides, so they take
-precedence over a ``config`` object; other config fields are keywords of ``gym.make``.
+``cost`` and ``episode_cost`` (the Safety-Gymnasium safety cost of :mod:`uav_pursuit_env.env`;
+always 0 with one UAV), ``step``). ``reset(seed=s)`` seeds the episode's generator
+(initial state and evader), as the PettingZoo env does; actions must hold real numbers
+(strings, booleans, complex numbers, NaN/inf raise ``InputError``). The id fixes
+``n_uavs=1`` and the evader as keyword overrides, so they take precedence over a ``config``
+object; other config fields are keywords of ``gym.make``.
 ``reset(seed=..., options={"state": {...}})`` starts from an explicit state, as in the
 PettingZoo env.
 """
@@ -45,9 +50,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .actions import UAV_ACTIONS, action_space, decode
 from .config import UAVPursuitConfig, resolve_config
 from .errors import ConfigError, InputError
+from .inputs import real_array, state_option
 from .observation import observation_space
+from .render import SingleEnvRendering
 
 # This module is imported by ``import uav_pursuit_env`` (for the registration), so it keeps
 # its imports light: the batched core (numba) is imported when an env is built.
@@ -72,6 +80,9 @@ def register_gymnasium() -> None:
             )
 
 
+register_gymnasium()  # for a process whose first import of gymnasium was this module's
+
+
 def uav_observation_space(cfg: UAVPursuitConfig) -> spaces.Box:
     """The ``Box`` of one UAV's observation (:func:`uav_pursuit_env.observation.observation_space`)."""
     return observation_space(cfg)
@@ -91,7 +102,7 @@ def single_uav_config(config: UAVPursuitConfig | dict | None, **overrides: Any) 
     return cfg
 
 
-class UAVTrackEnv(gym.Env):
+class UAVTrackEnv(SingleEnvRendering, gym.Env):
     """One UAV tracking the target: a ``gymnasium.Env`` over the core with ``E = N = 1``."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -105,24 +116,16 @@ class UAVTrackEnv(gym.Env):
 
         self.core = UAVPursuitCore(cfg, num_envs=1)
         self.observation_space = uav_observation_space(cfg)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.action_space = action_space(cfg)  # Box, or Discrete(15) with continuous_actions=False
         self._started = False
         self._finished = False
         self._trail: list[np.ndarray] = []
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        state = None
-        if options is not None:
-            if not isinstance(options, dict):
-                raise InputError(f"options must be a dict or None, got {type(options)}")
-            state = options.get("state")
-            if state is not None:
-                self.core.check_state(state)  # validate before reseeding anything
+        state = state_option(options)
+        obs = self.core.reset(state=state, seed=seed)  # validates both before changing anything
         super().reset(seed=seed)
-        if seed is not None:
-            self.core.seed(seed)
-        obs = self.core.reset(state=state)
         self._started, self._finished = True, False
         self._trail = [self._positions()]
         return obs[0, 0], self._info()
@@ -132,11 +135,14 @@ class UAVTrackEnv(gym.Env):
             raise RuntimeError("step() before reset(); call reset() first")
         if self._finished:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise InputError(f"action must have shape (2,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InputError(f"action must be finite, got {a}")
+        if not self.config.continuous_actions:
+            a = decode(action, UAV_ACTIONS, shape=(), what="action")
+        else:
+            a = real_array(action, "action")
+            if a.shape != (2,):
+                raise InputError(f"action must have shape (2,), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"action must be finite, got {a}")
         res = self.core.step(a.reshape(1, 1, 2))
         term, trunc = bool(res.terminated[0]), bool(res.truncated[0])
         self._finished = term or trunc
@@ -152,30 +158,9 @@ class UAVTrackEnv(gym.Env):
             "rms_distance": float(m["rms_distance"][0, 0]),
             "clip": float(m["clip"][0, 0]),
             "clip_total": float(m["clip_total"][0, 0]),
+            "cost": float(m["cost"][0, 0]),
+            "episode_cost": float(m["episode_cost"][0, 0]),
             "accel": self.core.accel[0, 0].copy(),
             "step": int(m["steps"][0]),
         }
 
-    def _positions(self) -> np.ndarray:
-        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
-
-    def render(self):
-        if self.render_mode is None:
-            return None
-        from .render import render_frame, show_human
-
-        frame = render_frame(
-            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
-            step=int(self.core.steps[0]),
-        )
-        if self.render_mode == "rgb_array":
-            return frame
-        self._renderer = show_human(frame, self._renderer)
-        return None
-
-    def close(self):
-        if self._renderer is not None:
-            from .render import close_human
-
-            close_human(self._renderer)
-            self._renderer = None

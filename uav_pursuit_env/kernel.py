@@ -10,9 +10,9 @@
 3. :func:`tracking_cost`: the exact integral of the squared target distance over the step
    (eq. 1), accumulated into the metric;
 4. :func:`tracking_rewards`: the tracking term of every reward;
-5. :func:`separation`: the exact in-step minimum separation of every pair that can matter
-   (:mod:`.spatial`: roots of the quartic's derivative, pruning, cell lists), the
-   minimum-separation and collision metrics and the separation penalty;
+5. :func:`separation`: the exact in-step minimum separation (:mod:`.closest`) of every pair
+   that can matter (:mod:`.spatial`: pruning, cell lists), the minimum-separation and
+   collision metrics and the separation penalty;
 6. :func:`collision_penalty`;
 7. :func:`integrate`: the exact zero-order-hold step (:mod:`.dynamics`), the target at
    constant velocity;
@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit, prange
 
+from .closest import closest_approach_sq
 from .dynamics import action_to_body_xy, integrate_xy, project_body_xy, rotate_to_global_xy
 from .observation import write_observation
 from .registry import EVADER_WORST_CASE
@@ -70,7 +71,6 @@ from .spatial import (
     PRUNE_RTOL,
     build_grid,
     cannot_come_within,
-    closest_approach_sq,
     closest_pair,
     grid_capacity,
 )
@@ -365,7 +365,7 @@ def integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim):  # pragma: no 
 @njit(cache=True, error_model="numpy", inline="always")
 def env_step(
     e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
 ):  # pragma: no cover - compiled
     """Every phase of one step of env ``e`` (``fs``, ``js``: one row of the scratch; ``nbr``:
     each UAV's last neighbours, the seeds of :func:`.spatial.k_nearest`)."""
@@ -380,6 +380,8 @@ def env_step(
     collisions[e] += n_hit
     collided[e] = n_hit > 0
     collision_penalty(e, hit, prm, rew)
+    for i in range(pos.shape[1]):
+        uav_hit[e, i] = hit[i]
     integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim)
     write_observation(
         e, pos, vel, tpos, tvel, K, 1.0 / prm[PRM_POS_SCALE], 1.0 / prm[PRM_VEL_SCALE], prm[PRM_SENSING_RANGE],
@@ -399,7 +401,7 @@ def chunk(t, T, E):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_envs(
     lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
 ):  # pragma: no cover - compiled
     """:func:`env_step` for envs ``lo`` to ``hi - 1`` on scratch row ``fs``, ``js`` (the one
     compiled copy of the step; the drivers below call it once per chunk)."""
@@ -407,33 +409,36 @@ def step_envs(
     for e in range(lo, hi):
         env_step(
             e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
-            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fs, js,
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
         )
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_kernel(
     pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch, iscratch,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+    fscratch, iscratch,
 ):  # pragma: no cover - compiled
     """One step of every env: state ``pos, vel (E, N, 2)``, ``tpos, tvel (E, 2)`` and the
-    metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``
-    and ``obs (E, N, D)`` are written; ``nbr (E, N, max(K, 1))``: each UAV's last
+    metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``,
+    ``uav_hit (E, N)`` (1 for a UAV within ``collision_distance`` of another at some instant
+    of the step, the flag the collision penalty uses, else 0) and ``obs (E, N, D)`` are
+    written; ``nbr (E, N, max(K, 1))``: each UAV's last
     neighbours (seeds of the neighbour search, updated); ``fscratch``, ``iscratch``:
     :func:`step_scratch` (row 0 is used). On one thread, without numba's thread pool."""
     lo, hi = chunk(0, 1, pos.shape[0])  # typed as in the parallel driver: one compiled step_envs
     step_envs(
         lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-        cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch[0],
-        iscratch[0],
+        cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+        fscratch[0], iscratch[0],
     )
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
 def step_kernel_parallel(
     pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch, iscratch,
-    T,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+    fscratch, iscratch, T,
 ):  # pragma: no cover - compiled
     """:func:`step_kernel` with the envs split into ``T`` contiguous chunks run in parallel,
     chunk ``t`` on scratch row ``t`` (``T <= fscratch.shape[0]``). Each env's arithmetic
@@ -443,8 +448,8 @@ def step_kernel_parallel(
         lo, hi = chunk(t, T, E)
         step_envs(
             lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, obs, nbr, fscratch[t],
-            iscratch[t],
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+            fscratch[t], iscratch[t],
         )
 
 

@@ -1,21 +1,11 @@
-"""Exact pairwise geometry for the step kernel: the closest approach within a step, a cell
-list, and the K nearest neighbours, all compiled (numba) and allocation-free.
-
-Closest approach within a step
-    Over a step of length ``h`` the offset between two UAVs is the quadratic ``d(t) = A +
-    B t + C t^2`` (zero-order hold: ``A`` the offset, ``B`` the relative velocity, ``C``
-    half the relative acceleration), so ``f(t) = |d(t)|^2`` is a quartic.
-    :func:`closest_approach_sq` returns its minimum over ``[0, h]`` exactly, up to
-    rounding: the real roots of ``f''`` (a quadratic) cut ``[0, h]`` into at most three
-    pieces on each of which the cubic ``f'`` is monotone, so each piece holds at most one
-    root of ``f'``, found by a safeguarded Newton iteration inside its sign-change bracket;
-    the minimum is the least of ``f`` at those roots, at the cuts and at both ends. No
-    sampling is involved, so no pass between samples can be missed. ``f`` and ``f'`` are
-    evaluated from the vectors (``|d(t)|^2``, ``2 d(t) . d'(t)``), not from the
-    expanded coefficients, which keeps tiny miss distances accurate.
+"""Pairwise geometry for the step kernel at swarm scale: which pairs can matter within a
+step, a cell list, and the K nearest neighbours, all compiled (numba) and allocation-free.
+The exact closest approach of a pair within a step is :mod:`uav_pursuit_env.closest`.
 
 Pruning
-    For ``t`` in ``[0, h]``, ``|d(t)| >= |A + B t| - |C| t^2 >= min_s |A + B s| - |C| h^2``
+    Over a step of length ``h`` the offset of two UAVs is ``d(t) = A + B t + C t^2`` (``A``
+    the offset, ``B`` the relative velocity, ``C`` half the relative acceleration). For
+    ``t`` in ``[0, h]``, ``|d(t)| >= |A + B t| - |C| t^2 >= min_s |A + B s| - |C| h^2``
     (the straight-line closest approach, in closed form, less the most the acceleration
     can bend the path). A pair for which that bound exceeds a threshold cannot come closer
     than the threshold within the step; the kernel skips it (:func:`cannot_come_within`).
@@ -51,9 +41,6 @@ import math
 import numpy as np
 from numba import njit
 
-NEWTON_MAX_ITER = 100
-"""Bound on the safeguarded Newton iterations per root (each failed Newton step bisects,
-so 100 halvings of the bracket exhaust float64; typically 3-6 iterations are used)."""
 PRUNE_RTOL = 1e-12
 """Relative margin on every pruning bound, so rounding can never prune a pair that
 reaches the threshold."""
@@ -82,99 +69,8 @@ def grid_capacity(n_uavs: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------
-# closest approach within a step
+# pruning
 # ------------------------------------------------------------------------------------------
-@njit(cache=True, error_model="numpy", inline="always")
-def _f(Ax, Ay, Bx, By, Cx, Cy, t):  # pragma: no cover - compiled
-    """``|A + B t + C t^2|^2``."""
-    dx = Ax + t * (Bx + t * Cx)
-    dy = Ay + t * (By + t * Cy)
-    return dx * dx + dy * dy
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _g(Ax, Ay, Bx, By, Cx, Cy, t):  # pragma: no cover - compiled
-    """``d(t) . d'(t)`` = ``f'(t) / 2``."""
-    dx = Ax + t * (Bx + t * Cx)
-    dy = Ay + t * (By + t * Cy)
-    return dx * (Bx + 2.0 * t * Cx) + dy * (By + 2.0 * t * Cy)
-
-
-@njit(cache=True, error_model="numpy")
-def _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, lo, hi, glo, ghi):  # pragma: no cover - compiled
-    """Minimum of ``f`` at the root of ``g`` in ``(lo, hi)`` where ``g`` rises from
-    ``glo < 0`` to ``ghi > 0`` (``g' = qa t^2 + qb t + qc``); ``inf`` without such a root."""
-    if not (glo < 0.0 and ghi > 0.0):
-        return np.inf
-    t = lo - glo * (hi - lo) / (ghi - glo)  # regula falsi start, inside the bracket
-    if not (lo < t < hi):
-        t = 0.5 * (lo + hi)
-    tol = 4e-16 * max(abs(lo), abs(hi))
-    for _ in range(NEWTON_MAX_ITER):
-        gt = _g(Ax, Ay, Bx, By, Cx, Cy, t)
-        if gt == 0.0:
-            break
-        if gt < 0.0:
-            lo = t
-        else:
-            hi = t
-        dg = qa * t * t + qb * t + qc
-        tn = t - gt / dg if dg > 0.0 else 0.5 * (lo + hi)
-        if not (lo < tn < hi):
-            tn = 0.5 * (lo + hi)
-        if abs(tn - t) <= tol or hi - lo <= tol:
-            t = tn
-            break
-        t = tn
-    return _f(Ax, Ay, Bx, By, Cx, Cy, t)
-
-
-@njit(cache=True, error_model="numpy")
-def closest_approach_sq(Ax, Ay, Bx, By, Cx, Cy, h):  # pragma: no cover - compiled
-    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` (see the module docstring)."""
-    best = min(_f(Ax, Ay, Bx, By, Cx, Cy, 0.0), _f(Ax, Ay, Bx, By, Cx, Cy, h))
-    # f''(t) / 2 = qa t^2 + qb t + qc; its roots in (0, h) cut [0, h] into monotone pieces of f'
-    qa = 6.0 * (Cx * Cx + Cy * Cy)
-    qb = 6.0 * (Bx * Cx + By * Cy)
-    qc = Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)
-    r1, r2 = h, h  # cuts inside (0, h), ascending; h where there is none
-    if qa == 0.0:
-        if qb != 0.0:
-            r = -qc / qb
-            if 0.0 < r < h:
-                r1 = r
-    else:
-        disc = qb * qb - 4.0 * qa * qc
-        if disc > 0.0:
-            q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
-            ra = q / qa
-            rb = qc / q if q != 0.0 else h
-            if ra > rb:
-                ra, rb = rb, ra
-            if 0.0 < ra < h:
-                r1 = ra
-                if 0.0 < rb < h:
-                    r2 = rb
-            elif 0.0 < rb < h:
-                r1 = rb
-    g0 = _g(Ax, Ay, Bx, By, Cx, Cy, 0.0)
-    gh = _g(Ax, Ay, Bx, By, Cx, Cy, h)
-    if r1 < h:
-        g1 = _g(Ax, Ay, Bx, By, Cx, Cy, r1)
-        best = min(best, _f(Ax, Ay, Bx, By, Cx, Cy, r1))
-        best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, 0.0, r1, g0, g1))
-        if r2 < h:
-            g2 = _g(Ax, Ay, Bx, By, Cx, Cy, r2)
-            best = min(best, _f(Ax, Ay, Bx, By, Cx, Cy, r2))
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r1, r2, g1, g2))
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r2, h, g2, gh))
-        else:
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r1, h, g1, gh))
-    else:
-        best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, 0.0, h, g0, gh))
-    return best
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def cannot_come_within(Ax, Ay, Bx, By, Cx, Cy, h, thr):  # pragma: no cover - compiled
     """Whether the pair provably stays farther than ``thr`` during the step: ``|d(t)| >=
