@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PIP := $(BIN)/pip install -c constraints.txt
 
-.PHONY: demo test test-slow lint bench docs install clean
+.PHONY: demo test test-slow lint bench docs install clean clean-numba
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -38,6 +38,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/bench_baseline.py
 	$(BIN)/python benchmarks/bench_train.py
+	$(BIN)/python benchmarks/bench_scaling.py
 
 clean:
 	rm -rf $(VENV) results runs site .pytest_cache .hypothesis
+
+clean-numba:  # numba's caches (stale after editing a module a kernel calls)
+	find uav_pursuit_env baselines -path '*/__pycache__/*.nb[ic]' -delete

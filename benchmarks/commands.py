@@ -10,6 +10,7 @@ BENCHMARKS = {
     "env": "benchmarks.bench_env",
     "baseline": "benchmarks.bench_baseline",
     "train": "benchmarks.bench_train",
+    "scaling": "benchmarks.bench_scaling",
 }
 
 

@@ -194,6 +194,20 @@ def test_bench_env_runs_in_process(tmp_path):
     assert res["machine"]["cpu_count"] == os.cpu_count()
 
 
+def test_bench_scaling_runs_in_process(tmp_path):
+    """A tiny budget of the scaling benchmark: its JSON has every configuration asked for and
+    the plot is written (its numbers on so few steps are not figures)."""
+    out, png = tmp_path / "scaling.json", tmp_path / "scaling.png"
+    args = ["bench", "scaling", "--repeats", "1", "--sizes", "5", "20", "--threads", "1", "--agent-steps", "20000",
+            "--out", str(out), "--plot", str(png)]
+    assert main(args) == 0
+    res = json.loads(out.read_text())
+    assert [r["N"] for r in res["swarm"]] == [5, 20] and res["threads"] == [1]
+    assert all(r["agent_steps_per_s"]["1"] > 0 and r["per_agent_rate_vs_default_1024x5"]["1"] > 0
+               for r in res["swarm"])
+    assert res["one_env_1000_uavs"]["ms_per_step_median"] > 0 and png.stat().st_size > 0
+
+
 def test_bench_script_still_runs_from_a_checkout(tmp_path):
     r = _run_module([str(ROOT / "benchmarks" / "bench_env.py"), "--help"], tmp_path, PYTHONPATH="")
     assert r.returncode == 0, r.stderr
