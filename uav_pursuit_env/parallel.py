@@ -27,12 +27,15 @@ Thread and process safety
 Waiting threads
     GNU OpenMP's idle threads spin by default. On a machine with other work (or more
     threads than free cores) a spinning thread holds its core for a scheduler time slice,
-    and every parallel step then waits for it: on the 2-core machine of the benchmarks,
-    shared with other jobs, an empty parallel call took 7-8 ms instead of 5 us. The first
-    parallel step therefore loads numba's threading layer with ``OMP_WAIT_POLICY=PASSIVE``
-    (idle threads sleep; the variable is removed again afterwards, so libraries loaded
-    later, e.g. PyTorch's own OpenMP, do not see it). Set ``OMP_WAIT_POLICY`` yourself to
-    choose otherwise; it has no effect if numba's OpenMP was already loaded.
+    and every parallel step then waits for it. Measured here with a two-chunk ``prange``
+    kernel of 0.8 ms of work while three busy processes shared the 2 vCPUs: 6.5 ms per call
+    with GNU's default wait policy, 0.81 ms with ``OMP_WAIT_POLICY=PASSIVE`` (a bounded
+    spin, ``GOMP_SPINCOUNT`` 5000 or 20000: 1.75 ms); on an idle machine passive waiting
+    costs about 10 us per parallel call against spinning. The first parallel step therefore
+    loads numba's threading layer with ``OMP_WAIT_POLICY=PASSIVE`` (idle threads sleep; the
+    variable is removed again afterwards, so libraries loaded later, e.g. PyTorch's own
+    OpenMP, do not see it). Set ``OMP_WAIT_POLICY`` yourself (``active`` on a dedicated
+    machine) to choose otherwise; it has no effect if numba's OpenMP was already loaded.
 """
 
 from __future__ import annotations
