@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -243,6 +244,30 @@ def test_pettingzoo_env_rejects_non_real_actions_and_changes_nothing(name):
     with pytest.raises(InputError, match="uav_1"):
         env.step({"uav_0": np.zeros(2), "uav_1": BAD_ACTIONS[name], "uav_2": np.zeros(2)})
     assert _same(before, _snapshot(env))
+
+
+def test_core_takes_huge_finite_actions_silently_and_catches_any_nan_or_inf():
+    """The finite check sums the actions first: a sum that overflows (huge but finite
+    actions, clipped to [-1, 1]) must neither warn nor reject, and one NaN or inf anywhere
+    is rejected before anything changes."""
+    cfg = UAVPursuitConfig(n_uavs=3)
+    signs = np.where(np.random.default_rng(1).random((4, 3, 2)) < 0.7, 1.0, -1.0)
+    huge, ref = UAVPursuitCore(cfg, num_envs=4, seed=2), UAVPursuitCore(cfg, num_envs=4, seed=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = huge.step(signs * 1.5e308)
+    want = ref.step(signs)
+    assert np.array_equal(got.obs, want.obs) and np.array_equal(got.rewards, want.rewards)
+    for scale in (1.5e308, 0.5):
+        for bad in (math.nan, math.inf, -math.inf):
+            a = signs * scale
+            a[3, 2, 1] = bad
+            before = [x.copy() for x in (huge.pos, huge.vel, huge.steps, huge.cost, huge.episode_cost)]
+            with pytest.raises(InputError, match="finite"), warnings.catch_warnings():
+                warnings.simplefilter("error")
+                huge.step(a)
+            assert all(np.array_equal(x, y) for x, y in
+                       zip(before, (huge.pos, huge.vel, huge.steps, huge.cost, huge.episode_cost)))
 
 
 def test_pettingzoo_env_rejects_a_bad_target_action():

@@ -25,6 +25,7 @@ changes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -245,7 +246,9 @@ class UAVPursuitCore:
         a = real_array(actions, "actions")
         if a.shape != (self.E, self.N, 2):
             raise InputError(f"actions must have shape {(self.E, self.N, 2)}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflowing sum (huge actions): the full test decides
+            finite = math.isfinite(a.sum()) or bool(np.all(np.isfinite(a)))  # a finite sum: all are finite
+        if not finite:
             raise InputError("actions must be finite (got NaN or inf)")
         return a
 
@@ -288,28 +291,25 @@ class UAVPursuitCore:
         the test the collision penalty uses), else ``0.0``; :meth:`metrics`'
         ``episode_cost`` is its sum over the episode.
         """
-        cfg, mode = self.cfg, self._evader
+        mode = self._evader
         a = self.check_actions(actions)
         ta = self.check_target_actions(target_actions) if mode.agent else None
         w_given = self._w_zero if mode.velocity is None else self.target_velocity(ta)
         rewards = np.empty((self.E, self.N))
         target_reward = np.empty(self.E)
-        collided = np.zeros(self.E, dtype=bool)
-        hit = np.empty((self.E, self.N), dtype=np.int64)
+        collided = np.empty(self.E, dtype=bool)
         obs = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)
         parallel.step(
             parallel.chunks(self.num_threads, self.E),
             self.pos, self.vel, self.tpos, self.tvel, a, w_given, mode.kernel, self._prm, self._lim,
             self.K, self._use_grid, self.cost, self.min_sep, self.collisions, self.clip, self.clip_total, self.accel,
-            rewards, target_reward, collided, hit, obs, self._nbr, self._fscratch, self._iscratch,
+            rewards, target_reward, collided, self.safety_cost, self.episode_cost, obs, self._nbr,
+            self._fscratch, self._iscratch,
         )
         self.steps += 1
-        cost = hit.astype(np.float64)
-        self.safety_cost[:] = cost
-        self.episode_cost += cost
-        terminated = collided & cfg.terminate_on_collision
-        truncated = (self.steps >= cfg.max_cycles) & ~terminated
-        return StepResult(obs, rewards, terminated, truncated, target_reward, cost)
+        terminated = collided & self.cfg.terminate_on_collision
+        truncated = (self.steps >= self.cfg.max_cycles) & ~terminated
+        return StepResult(obs, rewards, terminated, truncated, target_reward, self.safety_cost.copy())
 
     # ---------------------------------------------------------------------------- views
     def observe(self) -> np.ndarray:

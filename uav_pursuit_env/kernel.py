@@ -365,10 +365,14 @@ def integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim):  # pragma: no 
 @njit(cache=True, error_model="numpy", inline="always")
 def env_step(
     e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+    collided, safety_cost, episode_cost, obs, nbr, fs, js,
 ):  # pragma: no cover - compiled
     """Every phase of one step of env ``e`` (``fs``, ``js``: one row of the scratch; ``nbr``:
-    each UAV's last neighbours, the seeds of :func:`.spatial.k_nearest`)."""
+    each UAV's last neighbours, the seeds of :func:`.spatial.k_nearest`).
+
+    At most 30 arguments (28 now): CPython compiles a call with more as ``f(*args)``,
+    which numba cannot inline (``UnsupportedError: Calling a closure with *args``)."""
     ux, uy, step_cost, pen_v, best_d2 = fs[FS_UX], fs[FS_UY], fs[FS_COST], fs[FS_PEN], fs[FS_BEST]
     hit, pen_j, best_j = js[JS_HIT], js[JS_PEN], js[JS_BEST]
     gf, gi = fs[FS_GRID:], js[JS_GRID:]
@@ -380,8 +384,10 @@ def env_step(
     collisions[e] += n_hit
     collided[e] = n_hit > 0
     collision_penalty(e, hit, prm, rew)
-    for i in range(pos.shape[1]):
-        uav_hit[e, i] = hit[i]
+    for i in range(pos.shape[1]):  # the step's safety cost and its episode sum
+        c = 1.0 if hit[i] != 0 else 0.0
+        safety_cost[e, i] = c
+        episode_cost[e, i] += c
     integrate(e, pos, vel, tpos, tvel, ux, uy, wx, wy, prm, lim)
     write_observation(
         e, pos, vel, tpos, tvel, K, 1.0 / prm[PRM_POS_SCALE], 1.0 / prm[PRM_VEL_SCALE], prm[PRM_SENSING_RANGE],
@@ -401,7 +407,8 @@ def chunk(t, T, E):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_envs(
     lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+    collided, safety_cost, episode_cost, obs, nbr, fs, js,
 ):  # pragma: no cover - compiled
     """:func:`env_step` for envs ``lo`` to ``hi - 1`` on scratch row ``fs``, ``js`` (the one
     compiled copy of the step; the drivers below call it once per chunk)."""
@@ -409,27 +416,31 @@ def step_envs(
     for e in range(lo, hi):
         env_step(
             e, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid, coef,
-            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr, fs, js,
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+            collided, safety_cost, episode_cost, obs, nbr, fs, js,
         )
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_kernel(
     pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+    collided, safety_cost, episode_cost, obs, nbr,
     fscratch, iscratch,
 ):  # pragma: no cover - compiled
     """One step of every env: state ``pos, vel (E, N, 2)``, ``tpos, tvel (E, 2)`` and the
     metrics are updated in place; ``rew (E, N)``, ``target_reward (E,)``, ``collided (E,)``,
-    ``uav_hit (E, N)`` (1 for a UAV within ``collision_distance`` of another at some instant
-    of the step, the flag the collision penalty uses, else 0) and ``obs (E, N, D)`` are
-    written; ``nbr (E, N, max(K, 1))``: each UAV's last
-    neighbours (seeds of the neighbour search, updated); ``fscratch``, ``iscratch``:
-    :func:`step_scratch` (row 0 is used). On one thread, without numba's thread pool."""
+    ``safety_cost (E, N)`` (the step's safety cost: 1.0 for a UAV within
+    ``collision_distance`` of another at some instant of the step, the flag the collision
+    penalty uses, else 0.0; added to ``episode_cost (E, N)``) and ``obs (E, N, D)`` are
+    written; ``nbr (E, N, max(K, 1))``: each UAV's last neighbours (seeds of the neighbour
+    search, updated); ``fscratch``, ``iscratch``: :func:`step_scratch` (row 0 is used). On
+    one thread, without numba's thread pool."""
     lo, hi = chunk(0, 1, pos.shape[0])  # typed as in the parallel driver: one compiled step_envs
     step_envs(
         lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-        cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+        cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+        collided, safety_cost, episode_cost, obs, nbr,
         fscratch[0], iscratch[0],
     )
 
@@ -437,7 +448,8 @@ def step_kernel(
 @njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
 def step_kernel_parallel(
     pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+    cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+    collided, safety_cost, episode_cost, obs, nbr,
     fscratch, iscratch, T,
 ):  # pragma: no cover - compiled
     """:func:`step_kernel` with the envs split into ``T`` contiguous chunks run in parallel,
@@ -448,7 +460,8 @@ def step_kernel_parallel(
         lo, hi = chunk(t, T, E)
         step_envs(
             lo, hi, pos, vel, tpos, tvel, actions, w_given, evader_mode, prm, lim, K, use_grid,
-            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward, collided, uav_hit, obs, nbr,
+            cost, min_sep, collisions, clip, clip_total, accel, rew, target_reward,
+            collided, safety_cost, episode_cost, obs, nbr,
             fscratch[t], iscratch[t],
         )
 

@@ -128,8 +128,11 @@ def _passive_wait():
 
 def _run(kernel, T: int, args: tuple) -> None:
     """``kernel(*args, T)`` with numba's thread count of this thread at least ``T``."""
-    with _passive_wait():
-        before = numba.get_num_threads()  # loads the threading layer on the first call
+    if _pool_started():
+        before = numba.get_num_threads()
+    else:
+        with _passive_wait():
+            before = numba.get_num_threads()  # loads the threading layer
     if before >= T:
         kernel(*args, T)
         return
