@@ -38,6 +38,7 @@ auto-reset with ``terminal_observation``/``TimeLimit.truncated``/``episode`` inf
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -57,9 +58,10 @@ class CoreVecEnv(VecEnv):
     :meth:`_core_step`, :meth:`_sub_obs` and :meth:`_sub_rewards` (and may add per-episode
     infos with :meth:`_episode_info`); the rest is here."""
 
-    def __init__(self, config, num_envs: int, seed: int | None, per_env: int, observation_space, action_space):
+    def __init__(self, config, num_envs: int, seed: int | None, per_env: int, observation_space, action_space,
+                 num_threads: int | None = None):
         self.config = cfg = resolve_config(config)
-        self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
+        self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed, num_threads=num_threads)
         self.n_envs, self.per_env = self.core.E, per_env
         self.render_mode = None
         super().__init__(self.n_envs * per_env, observation_space, action_space)
@@ -92,6 +94,11 @@ class CoreVecEnv(VecEnv):
         """Extra infos for the sub-envs of env ``e`` at the end of its episode."""
         return {}
 
+    def _episode_infos(self, envs: np.ndarray, metrics: dict) -> list[dict]:
+        """The extra infos of :meth:`_episode_info` for each env in ``envs`` (a subclass may
+        compute them for all at once)."""
+        return [self._episode_info(e, metrics) for e in envs]
+
     # ------------------------------------------------------------------------------ SB3 API
     def reset(self) -> np.ndarray:
         if any(s is not None for s in self._seeds):  # set by seed(): one per sub-env, env e's at e * per_env
@@ -115,23 +122,30 @@ class CoreVecEnv(VecEnv):
         self.episode_returns += rewards
         self.episode_lengths += 1
         done_env = res.terminated | res.truncated
-        dones = np.repeat(done_env, self.per_env)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        P = self.per_env
+        dones = np.repeat(done_env, P)
+        infos: list[dict[str, Any]] = [{} for _ in repeat(None, self.num_envs)]  # distinct dicts
         core_obs = res.obs
         if done_env.any():
             metrics = self.core.metrics()
             term_obs = self._sub_obs(core_obs)
             core_obs = self.core.reset(mask=done_env)
-            for e in np.flatnonzero(done_env):
-                extra = self._episode_info(e, metrics)
-                trunc = bool(res.truncated[e] and not res.terminated[e])
-                for s in range(e * self.per_env, (e + 1) * self.per_env):
-                    infos[s]["terminal_observation"] = term_obs[s].copy()
-                    infos[s]["TimeLimit.truncated"] = trunc
-                    infos[s].update(extra)
-                    infos[s]["episode"] = {"r": float(self.episode_returns[s]), "l": int(self.episode_lengths[e])}
-                    self.episode_returns[s] = 0.0
-                self.episode_lengths[e] = 0
+            envs = np.flatnonzero(done_env)
+            subs = (envs[:, None] * P + np.arange(P)).reshape(-1)  # their sub-envs, in order
+            term = list(term_obs[subs])  # rows of one fresh copy, one per finished sub-env
+            returns = self.episode_returns[subs].tolist()
+            truncs = (res.truncated & ~res.terminated)[envs].tolist()
+            lengths = self.episode_lengths[envs].tolist()
+            extras = self._episode_infos(envs, metrics)
+            for k, e in enumerate(envs.tolist()):
+                trunc, extra, length = truncs[k], extras[k], lengths[k]
+                for p in range(P):  # sub-env e * P + p, row k * P + p of term and returns
+                    infos[e * P + p] = {
+                        "terminal_observation": term[k * P + p], "TimeLimit.truncated": trunc, **extra,
+                        "episode": {"r": returns[k * P + p], "l": length},
+                    }
+            self.episode_returns[subs] = 0.0
+            self.episode_lengths[envs] = 0
         self._core_obs = core_obs
         return self._sub_obs(core_obs), rewards, dones, infos  # a fresh array every step
 
@@ -170,7 +184,8 @@ class CoreVecEnv(VecEnv):
 
 
 class UAVPursuitVecEnv(CoreVecEnv):
-    """SB3 VecEnv with ``num_envs * n_uavs`` sub-envs sharing one policy."""
+    """SB3 VecEnv with ``num_envs * n_uavs`` sub-envs sharing one policy; ``num_threads``:
+    the core's (:class:`~uav_pursuit_env.core.UAVPursuitCore`; the same results for any)."""
 
     def __init__(
         self,
@@ -178,13 +193,15 @@ class UAVPursuitVecEnv(CoreVecEnv):
         num_envs: int = 16,
         seed: int | None = None,
         target_policy: Callable[[np.ndarray], np.ndarray] | None = None,
+        *,
+        num_threads: int | None = None,
         **overrides: Any,
     ):
         cfg = resolve_config(config, **overrides)
         if cfg.agent_target and target_policy is None:
             raise InputError("evader='agent' needs a target_policy(obs) -> actions callable")
         self.target_policy = target_policy
-        super().__init__(cfg, num_envs, seed, cfg.n_uavs, observation_space(cfg), action_space(cfg))
+        super().__init__(cfg, num_envs, seed, cfg.n_uavs, observation_space(cfg), action_space(cfg), num_threads)
         self.n_uavs = self.core.N
 
     def _check_actions(self, actions) -> np.ndarray:
@@ -213,13 +230,23 @@ class UAVPursuitVecEnv(CoreVecEnv):
         return res.rewards.reshape(-1).astype(np.float32)
 
     def _episode_info(self, e: int, metrics: dict) -> dict:
-        return {
-            "episode_metrics": {
-                "tracking_cost": float(metrics["tracking_cost"][e].mean()),
-                "rms_distance": float(metrics["rms_distance"][e].mean()),
-                "min_separation": float(metrics["min_separation"][e]),
-                "collisions": int(metrics["collisions"][e]),
-                "clip_total": float(metrics["clip_total"][e].mean()),
-                "episode_cost": float(metrics["episode_cost"][e].mean()),
+        return self._episode_infos(np.array([e]), metrics)[0]
+
+    def _episode_infos(self, envs: np.ndarray, metrics: dict) -> list[dict]:
+        # row means over the UAVs: the same bits as each row's own .mean()
+        per_uav = {k: metrics[k][envs].mean(axis=1).tolist()
+                   for k in ("tracking_cost", "rms_distance", "clip_total", "episode_cost")}
+        min_sep, coll = metrics["min_separation"][envs].tolist(), metrics["collisions"][envs].tolist()
+        return [
+            {
+                "episode_metrics": {
+                    "tracking_cost": per_uav["tracking_cost"][k],
+                    "rms_distance": per_uav["rms_distance"][k],
+                    "min_separation": min_sep[k],
+                    "collisions": coll[k],
+                    "clip_total": per_uav["clip_total"][k],
+                    "episode_cost": per_uav["episode_cost"][k],
+                }
             }
-        }
+            for k in range(len(envs))
+        ]
