@@ -245,6 +245,67 @@ def test_results_are_bit_identical_for_any_thread_count(kw):
     _same(one, _episode(cfg, 7, 2, num_threads=None, steps=45))
 
 
+def _vec_run(kw, num_threads, steps=70):
+    """A VecEnv of 7 envs with auto-reset: everything it returns (the infos of finished
+    sub-envs too; the others' must be empty) and the final metrics; and the dones."""
+    from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+    v = UAVPursuitVecEnv(UAVPursuitConfig(**kw), num_envs=7, seed=4, num_threads=num_threads)
+    rng = np.random.default_rng(9)
+    out, dones = [v.reset()], []
+    for _ in range(steps):
+        v.step_async(rng.uniform(-1.2, 1.2, (v.num_envs, 2)))
+        obs, rew, done, infos = v.step_wait()
+        out += [obs, rew, done]
+        dones.append(done)
+        for s in np.flatnonzero(done):
+            info = infos[s]
+            out += [info["terminal_observation"], np.array([info["TimeLimit.truncated"], info["episode"]["l"]]),
+                    np.array([info["episode"]["r"]]), np.array(list(info["episode_metrics"].values()))]
+        assert all(not infos[s] for s in np.flatnonzero(~done))
+    m = v.core.metrics()
+    return out + [m[k] for k in sorted(m)], dones
+
+
+@pytest.mark.skipif(parallel.max_threads() < 2, reason="numba has one thread")
+def test_vecenv_episodes_are_bit_identical_for_any_thread_count():
+    """Through the SB3 VecEnv with auto-reset: episodes end by collision (terminated) at
+    different steps and by the time limit (truncated); 1 thread, 2 threads and numba's
+    default give the same observations, rewards, dones and infos."""
+    kw = {"n_uavs": 5, "terminate_on_collision": True, "collision_distance": 120.0, "max_cycles": 25,
+          "uav_spawn_half_width": 600.0}
+    one, dones = _vec_run(kw, 1)
+    done_steps = [np.flatnonzero(d) for d in dones]
+    assert sum(len(d) > 0 for d in done_steps) > 5  # envs finish at many different steps ...
+    assert any(0 < len(d) < len(dones[0]) for d in done_steps)  # ... and not all at once
+    truncs = [bool(x[0]) for x in one if x.shape == (2,)]  # [TimeLimit.truncated, length] of each end
+    assert True in truncs and False in truncs  # ends by the time limit and by collisions
+    for t in (2, None):
+        _same(one, _vec_run(kw, t)[0])
+
+
+def test_vecenv_episode_metrics_are_each_envs_own_means():
+    """The episode infos' per-UAV means (computed for all finished envs at once) are the
+    bits of each env's own ``.mean()``, for UAV counts on both sides of NumPy's pairwise
+    summation blocks."""
+    from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+    v = UAVPursuitVecEnv(UAVPursuitConfig(n_uavs=2), num_envs=2, seed=0)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 5, 7, 8, 9, 16, 17, 33, 129, 300):
+        metrics = {k: rng.lognormal(3.0, 4.0, (11, n)) for k in ("tracking_cost", "rms_distance", "clip_total",
+                                                                   "episode_cost")}
+        metrics["min_separation"], metrics["collisions"] = rng.uniform(0, 9, 11), rng.integers(0, 9, 11)
+        envs = np.array([0, 3, 4, 10])
+        got = v._episode_infos(envs, metrics)
+        for k, e in enumerate(envs):
+            em = got[k]["episode_metrics"]
+            for key in ("tracking_cost", "rms_distance", "clip_total", "episode_cost"):
+                assert em[key] == float(metrics[key][e].mean()) and type(em[key]) is float
+            assert em["min_separation"] == float(metrics["min_separation"][e])
+            assert em["collisions"] == int(metrics["collisions"][e]) and type(em["collisions"]) is int
+
+
 def test_num_threads_is_validated():
     cfg = UAVPursuitConfig()
     for bad in (0, -1, True, 1.5, "2", parallel.max_threads() + 1):
