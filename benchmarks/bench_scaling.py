@@ -1,7 +1,7 @@
 """Scaling of the batched core: agent-steps/s against the swarm size N and the thread count.
 
     python benchmarks/bench_scaling.py [--repeats 5] [--out results/bench_scaling.json]
-                                       [--plot docs/figures/scaling_cost_per_agent.png]
+                                       [--plot docs/figures/scaling_cost_per_agent.png] [--threads-only]
     uav-pursuit bench scaling [...]          # the same, in-process
 
 For each N in ``--sizes`` (default 5, 20, 100, 500, 1000) the ``swarm`` scenario
@@ -12,8 +12,10 @@ auto-reset, as a training loop does. Each configuration is timed with ``num_thre
 ``num_threads=2`` (or ``--threads``) alternately, ``--repeats`` times after a warm-up; the
 figures are medians, and the thread ratios are taken within the run. Also measured the same
 way: the default config (``random`` scenario, 2 km box) at 1024 envs x 5 UAVs, the reference
-of the per-agent ratios; one env of 1000 UAVs (ms per step, one thread); and building and
-stepping one env of 5000 UAVs.
+of the per-agent ratios (also timed: the ``core.step`` calls alone, in the same loop), and the
+same config through the SB3 VecEnv (``step_async``/``step_wait``, its auto-reset and infos);
+one env of 1000 UAVs (ms per step, one thread); and building and stepping one env of 5000
+UAVs. ``--threads-only``: only the three thread ratios at 1024 x 5.
 
 The machine's load average is recorded before and after: the figures are only comparable
 within one run on a machine with idle cores.
@@ -57,17 +59,53 @@ class Case:
         self.steps = max(3, agent_steps // (num_envs * n_uavs))
         self.rates: dict[int, list[float]] = {t: [] for t in threads}
 
+        self.step_rates: dict[int, list[float]] = {t: [] for t in threads}
+
     def run(self, t: int, steps: int | None = None) -> float:
+        """One timed repeat: the rate of whole steps with the auto-resets (appended to
+        ``step_rates``: the rate of the ``core.step`` calls alone, timed in the same loop)."""
         core, acts = self.cores[t], self.acts
         steps = steps or self.steps
+        in_step = 0.0
         t0 = time.perf_counter()
         for k in range(steps):
+            ts = time.perf_counter()
             res = core.step(acts[k % 8])
+            in_step += time.perf_counter() - ts
             done = res.truncated | res.terminated
             if done.any():
                 core.reset(mask=done)
         rate = steps * self.E * self.N / (time.perf_counter() - t0)
+        self.step_rates[t].append(steps * self.E * self.N / in_step)
         return rate
+
+
+class VecCase:
+    """The default config at ``num_envs`` x ``n_uavs`` through the SB3 VecEnv
+    (:class:`~uav_pursuit_env.vector.UAVPursuitVecEnv`: ``step_async``/``step_wait`` with
+    its auto-reset and infos), one VecEnv per thread count."""
+
+    def __init__(self, n_uavs: int, num_envs: int, threads: list[int], agent_steps: int):
+        from uav_pursuit_env import UAVPursuitConfig
+        from uav_pursuit_env.vector import UAVPursuitVecEnv
+
+        self.name, self.N, self.E = f"VecEnv {num_envs} x {n_uavs}", n_uavs, num_envs
+        self.vecs = {t: UAVPursuitVecEnv(UAVPursuitConfig(n_uavs=n_uavs), num_envs=num_envs, seed=0, num_threads=t)
+                     for t in threads}
+        for v in self.vecs.values():
+            v.reset()
+        self.acts = np.random.default_rng(0).uniform(-1, 1, (8, num_envs * n_uavs, 2)).astype(np.float32)
+        self.steps = max(3, agent_steps // (num_envs * n_uavs))
+        self.rates: dict[int, list[float]] = {t: [] for t in threads}
+
+    def run(self, t: int, steps: int | None = None) -> float:
+        v, acts = self.vecs[t], self.acts
+        steps = steps or self.steps
+        t0 = time.perf_counter()
+        for k in range(steps):
+            v.step_async(acts[k % 8])
+            v.step_wait()
+        return steps * self.E * self.N / (time.perf_counter() - t0)
 
 
 def one_env_step_ms(n_uavs: int, repeats: int, steps: int = 50) -> dict:
@@ -139,6 +177,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                     help="agent-steps per timed repeat of each configuration")
     ap.add_argument("--out", type=out_file, default=Path("results/bench_scaling.json"), help="result JSON")
     ap.add_argument("--plot", type=out_file, default=None, help="write the cost-per-agent-step plot (PNG) here")
+    ap.add_argument("--threads-only", action="store_true",
+                    help="only the thread ratios at 1024 x 5 (core.step alone, steps with resets, the VecEnv)")
     return ap
 
 
@@ -152,39 +192,52 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
 
     load_before = os.getloadavg()
     ref = Case("default 1024 x 5", 5, 1024, args.threads, args.agent_steps)
+    vec = VecCase(5, 1024, args.threads, args.agent_steps)
+    sizes = [] if args.threads_only else args.sizes
     cases = [Case(f"swarm N={n}", n, ENVS.get(n, max(1, 5120 // n)), args.threads, args.agent_steps, scenario="swarm",
-                  swarm_spacing=250.0) for n in args.sizes]
+                  swarm_spacing=250.0) for n in sizes]
     for c in (ref, *cases):  # warm-up: numba loads its cache (step, reset), the thread pool starts
         for t in args.threads:
             c.cores[t].reset(mask=np.arange(c.E) % 2 == 0)
             c.run(t, steps=2)
+            c.step_rates[t].clear()
+    for t in args.threads:
+        vec.run(t, steps=2)
     for _ in range(args.repeats):  # interleaved: thread counts alternate, noise hits all alike
-        for c in (ref, *cases):
+        for c in (ref, vec, *cases):
             for t in args.threads:
                 c.rates[t].append(c.run(t))
     med = statistics.median
     base_t = args.threads[0]
 
-    def row(c: Case) -> dict:
+    def ratios_of(per_t: dict[int, list[float]]) -> dict:
+        return {f"{t}_vs_{base_t}": med([b / a for a, b in zip(per_t[base_t], per_t[t])])
+                for t in args.threads if t != base_t}
+
+    def row(c) -> dict:
         rates = {str(t): med(c.rates[t]) for t in args.threads}
-        ratios = {f"{t}_vs_{base_t}": med([b / a for a, b in zip(c.rates[base_t], c.rates[t])])
-                  for t in args.threads if t != base_t}
         return {"name": c.name, "N": c.N, "envs": c.E, "steps_per_repeat": c.steps, "agent_steps_per_s": rates,
-                "thread_ratio_same_run": ratios, "raw": {str(t): c.rates[t] for t in args.threads}}
+                "thread_ratio_same_run": ratios_of(c.rates), "raw": {str(t): c.rates[t] for t in args.threads}}
 
     ref_row = row(ref)
+    ref_row["core_step_alone"] = {  # the same loop, only the time inside core.step
+        "agent_steps_per_s": {str(t): med(ref.step_rates[t]) for t in args.threads},
+        "thread_ratio_same_run": ratios_of(ref.step_rates),
+    }
+    vec_row = row(vec)
     swarm = [row(c) for c in cases]
     for r in swarm:  # per-agent rate relative to the 1024 x 5 default config, same thread count
         r["per_agent_rate_vs_default_1024x5"] = {
             str(t): r["agent_steps_per_s"][str(t)] / ref_row["agent_steps_per_s"][str(t)] for t in args.threads
         }
-    one_1000 = one_env_step_ms(1000, args.repeats)
-    big = build_5000(1)
+    one_1000 = None if args.threads_only else one_env_step_ms(1000, args.repeats)
+    big = None if args.threads_only else build_5000(1)
     load_after = os.getloadavg()
     result = {
         "command": "benchmarks/bench_scaling.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "threads": args.threads,
         "reference_default_1024x5": ref_row,
+        "vecenv_default_1024x5": vec_row,
         "swarm": swarm,
         "one_env_1000_uavs": one_1000,
         "one_env_5000_uavs": big,
@@ -204,12 +257,23 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         rel = r.get("per_agent_rate_vs_default_1024x5", {}).get(str(base_t), 1.0)
         print(f"{r['name']:22s}{r['envs']:6d}{rates}{ratios}{1e9 / r['agent_steps_per_s'][str(base_t)]:18.0f}"
               f"{rel:11.2f}")
-    print(f"one env of 1000 UAVs: {one_1000['ms_per_step_median']:.2f} ms per step (1 thread)")
-    print(f"one env of 5000 UAVs: built and reset in {big['build_and_reset_s_median']:.3f} s, "
-          f"{big['ms_per_step_median']:.1f} ms per step")
+    print(f"{vec_row['name']:22s}{vec_row['envs']:6d}"
+          + "".join(f"{vec_row['agent_steps_per_s'][str(t)] / 1e6:13.2f}" for t in ts)
+          + "".join(f"{vec_row['thread_ratio_same_run'][f'{t}_vs_{base_t}']:10.2f}" for t in ts if t != base_t))
+    alone = ref_row["core_step_alone"]
+    for t in ts:
+        if t != base_t:
+            print(f"{t}/{base_t} threads at 1024 x 5, medians of {args.repeats} same-run ratios: core.step alone "
+                  f"{alone['thread_ratio_same_run'][f'{t}_vs_{base_t}']:.2f}, steps with auto-resets "
+                  f"{ref_row['thread_ratio_same_run'][f'{t}_vs_{base_t}']:.2f}, SB3 VecEnv "
+                  f"{vec_row['thread_ratio_same_run'][f'{t}_vs_{base_t}']:.2f}")
+    if one_1000 is not None:
+        print(f"one env of 1000 UAVs: {one_1000['ms_per_step_median']:.2f} ms per step (1 thread)")
+        print(f"one env of 5000 UAVs: built and reset in {big['build_and_reset_s_median']:.3f} s, "
+              f"{big['ms_per_step_median']:.1f} ms per step")
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} ({os.cpu_count()} cores)")
     write_result(args.out, result)
-    if args.plot is not None:
+    if args.plot is not None and swarm:
         plot(result, args.plot)
     return 0
 
