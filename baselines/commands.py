@@ -1,8 +1,9 @@
-"""``uav-pursuit evaluate | head-on | sweep``: the scripted tracker's experiments."""
+"""``uav-pursuit evaluate | head-on | sweep | tune-tracker``: the scripted tracker's experiments."""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from uav_pursuit_env.cli_args import (
@@ -11,6 +12,7 @@ from uav_pursuit_env.cli_args import (
     env_config_from_args,
     env_config_from_mapping,
     finite_float,
+    int_range,
     out_dir,
     positive_int,
     prepare_out,
@@ -103,6 +105,84 @@ def _sweep(args, argv) -> int:
     return 0
 
 
+def _name_values(items, what: str, parse) -> dict:
+    """``NAME=VALUE`` items (repeatable options) as a dict; a malformed item is an InputError."""
+    out = {}
+    for item in items or []:
+        name, sep, val = str(item).partition("=")
+        name = name.strip()
+        if not sep or not name or not val.strip():
+            raise InputError(f"{what} must be NAME={'LO:HI' if what == '--range' else 'A,B,...'}, got {item!r}")
+        if name in out:
+            raise InputError(f"{what} {name} is given more than once")
+        out[name] = parse(name, val.strip())
+    return out
+
+
+def _parse_range(name: str, text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return float(lo), float(hi)
+    except ValueError:
+        raise InputError(f"--range {name}={text}: the range must be LO:HI (two numbers)") from None
+
+
+def _tune_tracker(args, argv) -> int:
+    from training.compare import load_suite
+    from uav_pursuit_env.cli_args import command_line
+    from uav_pursuit_env.errors import ConfigError
+
+    from .tuning import DEFAULT_PARAMS, OBJECTIVES, PARAMS, search_space, tune
+
+    names = None if args.params is None else [n.strip() for n in args.params.split(",") if n.strip()]
+    ranges = _name_values(args.range, "--range", _parse_range)
+    choices = _name_values(args.choices, "--choices", lambda n, v: tuple(c.strip() for c in v.split(",")))
+    try:
+        space = search_space(names, ranges, choices)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    if args.address and args.backend != "ray":
+        raise InputError("--address needs --backend ray")
+    if args.backend == "ray":
+        import ray  # noqa: F401  (a missing extra is reported before anything is written)
+    import optuna
+
+    train, held = load_suite(args.train_suite), load_suite(args.heldout_suite)
+    if train["env"] != held["env"]:
+        raise InputError(f"the training suite {train['name']} and the held-out suite {held['name']} have different "
+                         f"envs ({train['env']} vs {held['env']}); tune on the scenarios you evaluate")
+    cfg = env_config_from_args(args, defaults=train["env"])
+    for suite, n in ((train, args.train_episodes), (held, args.heldout_episodes)):
+        if n is not None and n > len(suite["seeds"]):
+            raise InputError(f"suite {suite['name']} has {len(suite['seeds'])} seeds, {n} episodes asked")
+        suite["seeds"] = list(suite["seeds"])[: n or None]
+    overlap = sorted(set(train["seeds"]) & set(held["seeds"]))
+    if overlap:
+        raise InputError(f"the training and held-out suites share {len(overlap)} seed(s), e.g. {overlap[0]}")
+    _check_tracker(cfg, [DEFAULT_PARAMS["alpha"]])
+    from uav_pursuit_env.safety import certificates_path
+
+    held["certificates"] = str(certificates_path(held["path"]))
+    out = prepare_out(
+        args.out, command=command_line("uav-pursuit", argv), env=cfg,
+        train_suite={"name": train["name"], "path": train["path"], "seeds": train["seeds"]},
+        heldout_suite={"name": held["name"], "path": held["path"], "seeds": held["seeds"]},
+        search_space=space.to_dict(), fixed={n: v for n, v in DEFAULT_PARAMS.items() if n not in space.names},
+        default=DEFAULT_PARAMS, objectives=[f"{n} ({d})" for n, d in OBJECTIVES], n_trials=args.trials,
+        seed=args.seed, sampler={"name": "NSGAIISampler", "population_size": args.population, "seed": args.seed,
+                                 "optuna": optuna.__version__},
+        enqueue_default=not args.no_enqueue_default, n_jobs=args.n_jobs, backend=args.backend,
+        address=args.address, certify=not args.no_certify, params=list(PARAMS))
+    tune(cfg, train, held, space, args.trials, args.seed, out, population=args.population, n_jobs=args.n_jobs,
+         backend=args.backend, address=args.address, certify=not args.no_certify,
+         enqueue_default=not args.no_enqueue_default, log=lambda m: print(m, file=sys.stderr))
+    print((out / "pareto.md").read_text())
+    print(f"wrote {out}/trials.csv, pareto.csv, pareto.md, pareto.png, config.json")
+    return 0
+
+
 def add_avoidance_args(p) -> None:
     """Options of eq. 19 (``u_avd``), the activation test and Problem 1's budget; the
     defaults are the tracker's (docs/paper-notes.md §3.10)."""
@@ -169,3 +249,33 @@ def add_subcommands(sub) -> None:
     add_avoidance_args(p)
     p.add_argument("--out", type=out_dir, default=Path("results/sweep"), help="output folder")
     p.set_defaults(func=_sweep)
+
+    p = sub.add_parser("tune-tracker", help="multi-objective search (Optuna NSGA-II) over the tracker's settings")
+    p.add_argument("--train-suite", default="tune_train_5uav", help="suite of the search (name or JSON path)")
+    p.add_argument("--heldout-suite", default="random_5uav",
+                   help="suite on which the Pareto front is re-evaluated (other seeds)")
+    p.add_argument("--train-episodes", type=positive_int, default=None, help="use the training suite's first N seeds")
+    p.add_argument("--heldout-episodes", type=positive_int, default=None, help="use the held-out suite's first N seeds")
+    p.add_argument("--trials", "--n-trials", dest="trials", type=positive_int, default=60, help="number of trials")
+    p.add_argument("--population", type=int_range(2), default=10,
+                   help="NSGA-II population (trials per generation, evaluated in parallel)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the sampler")
+    p.add_argument("--params", default=None,
+                   help="searched parameters, comma-separated (default: all of alpha, r_th, head_on_cone_deg, "
+                        "centre, escape, activation, budget, shield, shield_margin); the others stay at the default")
+    p.add_argument("--range", action="append", metavar="NAME=LO:HI",
+                   help="a float parameter's range (repeatable; defaults: alpha 0:0.2, r_th 200:3000, "
+                        "head_on_cone_deg 0:60, shield_margin 0:100)")
+    p.add_argument("--choices", action="append", metavar="NAME=A,B",
+                   help="a categorical parameter's choices (repeatable; default: all)")
+    p.add_argument("--n-jobs", type=positive_int, default=1,
+                   help="trials evaluated in parallel (processes or Ray tasks)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="local processes, or Ray tasks (a local Ray with --n-jobs CPUs, or --address)")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    p.add_argument("--no-certify", action="store_true", help="skip the held-out suite's avoidability certificates")
+    p.add_argument("--no-enqueue-default", action="store_true",
+                   help="do not start the search from the paper's default (trial 0)")
+    add_env_args(p)
+    p.add_argument("--out", type=out_dir, default=Path("results/tune_tracker"), help="output folder")
+    p.set_defaults(func=_tune_tracker)

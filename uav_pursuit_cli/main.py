@@ -4,7 +4,7 @@ Each package contributes its subcommands from a module whose import is light (he
 imports happen inside the command functions), through ``add_subcommands(subparsers)``:
 
 * :mod:`uav_pursuit_cli.render`: ``render`` (the env with any of the named policies);
-* :mod:`baselines.commands`: ``evaluate``, ``head-on``, ``sweep``;
+* :mod:`baselines.commands`: ``evaluate``, ``head-on``, ``sweep``, ``tune-tracker``;
 * :mod:`training.commands`: ``train``, ``compare``;
 * :mod:`benchmarks.commands`: ``bench``.
 
