@@ -154,6 +154,8 @@ def _tune_tracker(args, argv) -> int:
         raise InputError(f"the training suite {train['name']} and the held-out suite {held['name']} have different "
                          f"envs ({train['env']} vs {held['env']}); tune on the scenarios you evaluate")
     cfg = env_config_from_args(args, defaults=train["env"])
+    if cfg.n_uavs < 2:
+        raise InputError(f"tune-tracker needs at least 2 UAVs (the separation objective), got n_uavs={cfg.n_uavs}")
     for suite, n in ((train, args.train_episodes), (held, args.heldout_episodes)):
         if n is not None and n > len(suite["seeds"]):
             raise InputError(f"suite {suite['name']} has {len(suite['seeds'])} seeds, {n} episodes asked")

@@ -243,12 +243,13 @@ class _Runner:
             import ray
 
             if not ray.is_initialized():
-                root = str(Path(__file__).resolve().parents[1])
-                env = {"env_vars": {"PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}}
-                if address:
-                    ray.init(address=address, runtime_env=env, log_to_driver=False)
-                else:
-                    ray.init(num_cpus=n_jobs, runtime_env=env, include_dashboard=False, log_to_driver=False)
+                if address:  # the cluster's workers must have uav-pursuit installed
+                    ray.init(address=address, log_to_driver=False)
+                else:  # a local Ray: its workers import this checkout
+                    root = str(Path(__file__).resolve().parents[1])
+                    path = os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))
+                    ray.init(num_cpus=n_jobs, runtime_env={"env_vars": {"PYTHONPATH": path}}, include_dashboard=False,
+                             log_to_driver=False)
                 self._ray_started = True
             self._remote = ray.remote(num_cpus=1)(evaluate_params)
         elif n_jobs > 1:

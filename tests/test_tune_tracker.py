@@ -131,6 +131,7 @@ def test_a_restricted_search_keeps_the_others_at_the_default(tmp_path):
     (["--train-episodes", "31"], "has 30 seeds"),
     (["--address", "127.0.0.1:6379"], "--backend ray"),
     (["--set", "n_uavs=0"], "n_uavs"),
+    (["--set", "n_uavs=1"], "at least 2 UAVs"),
 ])
 def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, capsys, extra, message):
     out = tmp_path / "never"
