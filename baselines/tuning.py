@@ -528,6 +528,7 @@ def tune(cfg: UAVPursuitConfig, train: Mapping[str, Any], heldout: Mapping[str, 
         raise InputError(f"the training and held-out suites share {len(overlap)} seed(s), e.g. {overlap[0]}")
     rows, _, runner = run_study(cfg, train["seeds"], space, n_trials, seed, population, n_jobs, backend, address,
                                 enqueue_default, log)
+    write_csv(out / "trials.csv", rows, TRIAL_FIELDS)  # before the held-out runs (kept if they are interrupted)
     try:
         default = resolved(DEFAULT_PARAMS)
         same = [r for r in rows if all(r[n] == default[n] for n in PARAM_FIELDS)]
@@ -555,7 +556,6 @@ def tune(cfg: UAVPursuitConfig, train: Mapping[str, Any], heldout: Mapping[str, 
     finally:
         runner.close()
     front = front_table(rows, default_train, held)
-    write_csv(out / "trials.csv", rows, TRIAL_FIELDS)
     write_csv(out / "pareto.csv", front, FRONT_FIELDS)
     n_tr, n_ho = len(train["seeds"]), len(heldout["seeds"])
     md = front_markdown(front, train["name"], heldout["name"], n_tr, n_ho)
