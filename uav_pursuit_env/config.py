@@ -66,6 +66,8 @@ MAX_UAVS = 10_000
 MAX_SWARM_SPACING = MAX_LENGTH / math.sqrt(MAX_UAVS)
 """Largest ``swarm_spacing``, m (1e5: a swarm of ``MAX_UAVS`` then spans at most ``MAX_LENGTH``)."""
 SCALE_MIN, SCALE_MAX = 1e-3, 1e9
+MAX_OBS_DELAY = 1000
+"""Largest ``obs_delay``, steps (the core keeps ``obs_delay + 1`` observations per UAV)."""
 
 
 class Range(NamedTuple):
@@ -128,6 +130,12 @@ RANGES: dict[str, Range] = {
     "separation_substeps": Range(0, 64),
     "render_size": Range(16, 4096),
     "render_view": Range(1.0, MAX_LENGTH),
+    "obs_noise_target_pos": _LEN,
+    "obs_noise_target_vel": Range(0.0, MAX_SPEED),
+    "obs_noise_neighbor_pos": _LEN,
+    "obs_noise_neighbor_vel": Range(0.0, MAX_SPEED),
+    "obs_dropout": Range(0.0, 1.0),
+    "obs_delay": Range(0, MAX_OBS_DELAY),
 }
 """The range of every numeric field (checked before the relations between fields)."""
 
@@ -244,6 +252,26 @@ class UAVPursuitConfig:
     """Side of the square ``rgb_array`` frame, pixels."""
     render_view: float = 1500.0
     """Half width (m) of the rendered view, centred on the target."""
+
+    # --- sensors (uav_pursuit_env.sensors; all off by default) -----------------------------
+    obs_noise_target_pos: float = 0.0
+    """Standard deviation (m) of the zero-mean Gaussian noise on each body-frame component of
+    the target's relative position a UAV observes (added before scaling by ``obs_pos_scale``).
+    Rewards and metrics use the true state; any noise makes the noisy entries' observation
+    bounds infinite."""
+    obs_noise_target_vel: float = 0.0
+    """Standard deviation (m/s) of the noise on the target's relative velocity (body frame)."""
+    obs_noise_neighbor_pos: float = 0.0
+    """Standard deviation (m) of the noise on each occupied neighbour slot's relative position
+    (body frame); empty slots stay exactly zero."""
+    obs_noise_neighbor_vel: float = 0.0
+    """Standard deviation (m/s) of the noise on each occupied neighbour slot's relative velocity."""
+    obs_dropout: float = 0.0
+    """Probability, per occupied neighbour slot and step, that the slot is lost: it then reads
+    as an empty slot (zeros, mask 0) in place."""
+    obs_delay: int = 0
+    """Observation latency in steps: the observation returned at step ``t`` is the one measured
+    at step ``t - obs_delay`` (at an episode's start the first observation is repeated)."""
 
     # ------------------------------------------------------------------------------------
     def __new__(cls, *args: Any, **kwargs: Any) -> UAVPursuitConfig:

@@ -16,6 +16,11 @@ Seeding: every env owns its generator (:mod:`uav_pursuit_env.seeding`): env ``i`
 core seeded ``s`` is exactly the standalone env seeded ``s + i``, whatever evader mode or
 scenario, and a batch's episodes do not depend on each other.
 
+Sensors: with any of the config's sensor fields set, the UAVs' observations returned by
+:meth:`UAVPursuitCore.step` and :meth:`UAVPursuitCore.observe` pass through a
+:class:`~uav_pursuit_env.sensors.SensorModel` (noise, neighbour dropout, delay; drawn from
+each env's own generator); rewards and metrics always come from the true state.
+
 Inputs: actions, target actions and explicit states must hold real numbers only (Python
 ints and floats, NumPy integer and floating dtypes of any width), finite, of the right
 shape (:func:`real_array`); strings (numeric or not), booleans, complex numbers, ``None``
@@ -46,6 +51,7 @@ from .observation import (
 )
 from .registry import EVADER_MODES, SCENARIOS
 from .seeding import EnvGenerators, env_seeds
+from .sensors import SensorModel, sensors_active
 
 __all__ = [
     "NEIGHBOR_DIM", "OWN_DIM", "StepResult", "UAVPursuitCore", "obs_dim", "real_array", "state_dim", "target_obs_dim",
@@ -116,6 +122,8 @@ class UAVPursuitCore:
         self._scenario = SCENARIOS[cfg.scenario]
         self._evader = EVADER_MODES[cfg.evader]
         self._w_zero = np.zeros((E, 2))
+        # noise, dropout, delay of the UAVs' observations (None: exact observations)
+        self.sensors = SensorModel(cfg, E, N, self.obs_dim) if sensors_active(cfg) else None
         # a valid state from the start (the scenario's first draw); reset() adds the observations
         self._start(self._all(None), None)
 
@@ -237,6 +245,8 @@ class UAVPursuitCore:
         self.safety_cost[m] = 0.0
         self.episode_cost[m] = 0.0
         self.accel[m] = 0.0
+        if self.sensors is not None:
+            self.sensors.start(m)
         closest_pair_kernel(self.pos, self._use_grid, m, self.min_sep, self._fscratch, self._iscratch)
 
     # ---------------------------------------------------------------------------- helpers
@@ -309,17 +319,23 @@ class UAVPursuitCore:
         self.episode_cost += cost
         terminated = collided & cfg.terminate_on_collision
         truncated = (self.steps >= cfg.max_cycles) & ~terminated
+        if self.sensors is not None:  # rewards and metrics above came from the true state
+            obs = self.sensors.after_step(obs, self.rngs, self.steps)
         return StepResult(obs, rewards, terminated, truncated, target_reward, cost)
 
     # ---------------------------------------------------------------------------- views
     def observe(self) -> np.ndarray:
-        """Observations of every UAV, (E, N, D) float32 (layout: :mod:`.observation`)."""
+        """Observations of every UAV, (E, N, D) float32 (layout: :mod:`.observation`): with a
+        sensor model (:mod:`.sensors`), what the UAVs observe at this step (the one noisy,
+        possibly delayed observation :meth:`step` returned; calling again draws nothing)."""
         out = np.empty((self.E, self.N, self.obs_dim), dtype=np.float32)  # fresh: callers keep it
         parallel.observe(
             parallel.chunks(self.num_threads, self.E),
             self.pos, self.vel, self.tpos, self.tvel, self.K, self._prm, self._use_grid, out, self._nbr,
             self._fscratch, self._iscratch,
         )
+        if self.sensors is not None:
+            return self.sensors.observe(out, self.rngs, self.steps)
         return out
 
     def target_observe(self) -> np.ndarray:

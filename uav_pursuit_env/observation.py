@@ -40,7 +40,10 @@ by ``BOUND_RTOL`` (relative) to cover the speed tolerance the core accepts in ex
 states (``dynamics.SPEED_RTOL``) and rounding. Target and UAV positions have no bound
 (the target can run for a whole episode; explicit states may start anywhere), so their
 entries are ``±inf``, and wrappers that need every bound finite (SuperSuit's
-``normalize_obs_v0``) do not apply.
+``normalize_obs_v0``) do not apply. Sensor noise (:mod:`uav_pursuit_env.sensors`) is
+Gaussian, so unbounded: with ``obs_noise_target_vel > 0`` the ``TARGET_VEL`` bounds, with
+``obs_noise_neighbor_pos > 0`` / ``obs_noise_neighbor_vel > 0`` every slot's ``REL_POS`` /
+``REL_VEL`` bounds are ``±inf`` (masks keep ``[0, 1]``; dropout and delay change no bound).
 
 The writer :func:`write_observation` is compiled (numba) and called by the step kernel
 (:mod:`uav_pursuit_env.kernel`) on the new state while it is still in cache; the decoders
@@ -211,18 +214,20 @@ def observation_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.ndarray]:
     V, P = cfg.obs_vel_scale, cfg.obs_pos_scale
     vmax, wmax = _speed_bounds(cfg)
     low, high = np.full(d, -np.inf), np.full(d, np.inf)
-    rel_w = (wmax + vmax) / V
+    rel_w = (wmax + vmax) / V if cfg.obs_noise_target_vel == 0 else np.inf  # noise: unbounded
     low[TARGET_VEL], high[TARGET_VEL] = -rel_w, rel_w
     low[SPEED] = max(cfg.v_min - BOUND_RTOL * cfg.v_max, 0.0) / V
     high[SPEED] = vmax / V
     low[HEADING], high[HEADING] = -1.0, 1.0
     rel_p = cfg.sensing_range * (1.0 + POS_BOUND_RTOL) / P  # inf when unlimited
+    rel_p = rel_p if cfg.obs_noise_neighbor_pos == 0 else np.inf  # sensor noise is unbounded
+    rel_v = 2.0 * vmax / V if cfg.obs_noise_neighbor_vel == 0 else np.inf
     for j in range(cfg.k):
         o = slot_offset(j)
         sl_p = slice(o + REL_POS.start, o + REL_POS.stop)
         sl_v = slice(o + REL_VEL.start, o + REL_VEL.stop)
         low[sl_p], high[sl_p] = -rel_p, rel_p
-        low[sl_v], high[sl_v] = -2.0 * vmax / V, 2.0 * vmax / V
+        low[sl_v], high[sl_v] = -rel_v, rel_v
         low[o + MASK], high[o + MASK] = 0.0, 1.0
     return _box(low, high)
 

@@ -1,0 +1,173 @@
+"""The sensor model: what a UAV observes, as opposed to the true state.
+
+Five config fields (section *sensors* of :class:`~uav_pursuit_env.config.UAVPursuitConfig`),
+all off by default; with all of them at 0 the core does not build a sensor model at all, so
+observations are bit-identical to an env without one:
+
+* ``obs_noise_target_pos`` / ``obs_noise_target_vel``: standard deviation (m, m/s) of
+  zero-mean Gaussian noise added to each component of the target's relative position
+  (``TARGET_POS``) and relative velocity (``TARGET_VEL``);
+* ``obs_noise_neighbor_pos`` / ``obs_noise_neighbor_vel``: the same for each occupied
+  neighbour slot's relative position (``REL_POS``) and relative velocity (``REL_VEL``);
+* ``obs_dropout``: probability, per occupied neighbour slot and step, that the slot is
+  lost; a dropped slot reads exactly as an empty one (all zeros, mask 0) and stays in place
+  (the other slots do not move up);
+* ``obs_delay``: ``k`` steps of latency: the observation returned at step ``t`` is the
+  (noisy) one measured at step ``max(t - k, 0)``, so at an episode's start the first
+  observation is repeated ``k`` times.
+
+Noise is in physical units, drawn in the body frame of the observing UAV (the frame of the
+observation; the noise is isotropic, so the frame only fixes which components are
+independent), and divided by ``obs_pos_scale`` / ``obs_vel_scale`` like the value it
+perturbs. It is measurement noise: every observer draws its own, independently, each step.
+Empty slots (padding, beyond ``sensing_range``, dropped) stay exactly zero with mask 0; the
+own-state entries (``SPEED``, ``HEADING``) are exact. Only the UAVs' observations are
+affected: the target agent's observation (``evader="agent"``), the global state, the
+rewards and every metric (tracking cost, minimum separation, collisions, safety cost) come
+from the true state.
+
+Randomness: each env draws from its own generator (``core.rngs``,
+:mod:`uav_pursuit_env.seeding`), a fixed block of ``4 + 5 K`` uniform doubles per UAV per
+measurement whenever noise or dropout is on (Gaussians by Box-Muller, so the same uniforms
+give the same standard normals whatever the standard deviations: runs at different noise
+levels share their random numbers), after the step's evader draws. A seeded episode is
+therefore reproduced exactly and does not depend on the other envs of its batch. Delay
+alone draws nothing.
+
+Bounds: Gaussian noise is unbounded, so the entries it perturbs lose their finite
+observation bounds (:func:`uav_pursuit_env.observation.observation_bounds` makes them
+``±inf``); dropout and delay keep every value inside the noise-free bounds.
+
+The core calls :class:`SensorModel` in one place, its observation output
+(:meth:`~uav_pursuit_env.core.UAVPursuitCore.step` and
+:meth:`~uav_pursuit_env.core.UAVPursuitCore.observe`), so every adapter (PettingZoo, the SB3
+and Gymnasium vector envs, TorchRL, :func:`~uav_pursuit_env.rollout.rollout` and the
+tracker fed from it) sees the same noisy observation.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .observation import MASK, NEIGHBOR_DIM, OWN_DIM, REL_POS, REL_VEL, TARGET_POS, TARGET_VEL
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .config import UAVPursuitConfig
+    from .seeding import EnvGenerators
+
+__all__ = ["SENSOR_FIELDS", "SensorModel", "draws_per_uav", "sensors_active"]
+
+SENSOR_FIELDS = (
+    "obs_noise_target_pos", "obs_noise_target_vel", "obs_noise_neighbor_pos", "obs_noise_neighbor_vel",
+    "obs_dropout", "obs_delay",
+)
+"""The config fields of the sensor model."""
+
+_TWO_PI = 2.0 * np.pi
+
+
+def sensors_active(cfg: UAVPursuitConfig) -> bool:
+    """Whether any sensor field is non-zero (otherwise observations are the exact ones)."""
+    return any(getattr(cfg, f) != 0 for f in SENSOR_FIELDS)
+
+
+def _random(cfg: UAVPursuitConfig) -> bool:
+    return any(getattr(cfg, f) != 0 for f in SENSOR_FIELDS[:5])
+
+
+def draws_per_uav(k: int) -> int:
+    """Uniform doubles drawn per UAV per measurement when noise or dropout is on: 2 + 2 for
+    the target's position and velocity, and per neighbour slot 2 + 2 and 1 for its dropout."""
+    return 4 + 5 * k
+
+
+def _normals(u: np.ndarray) -> np.ndarray:
+    """Standard normals from uniforms ``u (..., 2 m)`` in ``[0, 1)``: Box-Muller on the pairs
+    ``(u[2 i], u[2 i + 1])``, giving ``(..., 2 m)`` (the cosine and sine branches)."""
+    u1, u2 = u[..., 0::2], u[..., 1::2]
+    r = np.sqrt(-2.0 * np.log1p(-u1))  # 1 - u1 in (0, 1]: finite, |z| < 8.6
+    z = np.empty_like(u)
+    z[..., 0::2] = r * np.cos(_TWO_PI * u2)
+    z[..., 1::2] = r * np.sin(_TWO_PI * u2)
+    return z
+
+
+class SensorModel:
+    """Noise, dropout and delay applied to a core's exact observations (module docstring).
+
+    ``history`` ``(obs_delay + 1, E, N, D)`` float32 holds the measurements of the last
+    ``obs_delay + 1`` steps of each env (step ``t`` in row ``t % (obs_delay + 1)``);
+    ``fresh[e]`` is true from the start of env ``e``'s episode until its first measurement,
+    which fills the whole history (the first observation is repeated)."""
+
+    def __init__(self, cfg: UAVPursuitConfig, num_envs: int, n_uavs: int, obs_dim: int):
+        P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
+        self.k = cfg.k
+        self.sigma = (cfg.obs_noise_target_pos / P, cfg.obs_noise_target_vel / V,
+                      cfg.obs_noise_neighbor_pos / P, cfg.obs_noise_neighbor_vel / V)
+        self.dropout = cfg.obs_dropout
+        self.delay = cfg.obs_delay
+        self.random = _random(cfg)
+        self.history = np.zeros((self.delay + 1, num_envs, n_uavs, obs_dim), dtype=np.float32)
+        self.fresh = np.ones(num_envs, dtype=bool)
+
+    def start(self, mask: np.ndarray) -> None:
+        """New episodes in the envs where ``mask`` is true: their history is empty."""
+        self.fresh[mask] = True
+
+    def corrupt(self, obs: np.ndarray, rngs: EnvGenerators) -> np.ndarray:
+        """Noise and dropout on exact observations ``obs (n, N, D)`` of ``n`` envs, env ``k``
+        drawing from ``rngs[k]``; a new float32 array."""
+        n, N, _ = obs.shape
+        K = self.k
+        u = rngs.random((N, draws_per_uav(K)))  # (n, N, 4 + 5 K), row k from env k's generator
+        o = obs.astype(np.float64)
+        s_tp, s_tv, s_np, s_nv = self.sigma
+        zt = _normals(u[..., :4])
+        o[..., TARGET_POS] += s_tp * zt[..., 0:2]
+        o[..., TARGET_VEL] += s_tv * zt[..., 2:4]
+        if K > 0:
+            slots = o[..., OWN_DIM:].reshape(n, N, K, NEIGHBOR_DIM)  # a view of o
+            us = u[..., 4:].reshape(n, N, K, 5)
+            zs = _normals(us[..., :4])
+            occupied = slots[..., MASK] == 1.0
+            keep = occupied & (us[..., 4] >= self.dropout)  # dropout 0: every occupied slot kept
+            slots[..., REL_POS] += s_np * zs[..., 0:2]
+            slots[..., REL_VEL] += s_nv * zs[..., 2:4]
+            slots[~keep] = 0.0  # empty and dropped slots: exactly zero, mask 0
+            o[..., OWN_DIM:] = slots.reshape(n, N, K * NEIGHBOR_DIM)  # (a no-op when reshape gave a view)
+        return o.astype(np.float32)
+
+    def measure(self, obs: np.ndarray, rngs: EnvGenerators, steps: np.ndarray, mask: np.ndarray) -> None:
+        """Record the measurement of step ``steps[e]`` of every env ``e`` where ``mask`` is
+        true, from its exact observation ``obs[e]`` (``obs (E, N, D)``)."""
+        idx = np.flatnonzero(mask)
+        if not len(idx):
+            return
+        meas = self.corrupt(obs[idx], rngs[idx]) if self.random else obs[idx]
+        rows = steps[idx] % (self.delay + 1)
+        self.history[rows, idx] = meas
+        first = self.fresh[idx]
+        if first.any():  # the episode's first measurement fills the whole history
+            self.history[:, idx[first]] = meas[first][None]
+            self.fresh[idx] = False
+
+    def delivered(self, steps: np.ndarray) -> np.ndarray:
+        """The observations returned at ``steps`` (the measurements of ``max(t - k, 0)``):
+        a new ``(E, N, D)`` float32 array."""
+        rows = np.maximum(steps - self.delay, 0) % (self.delay + 1)
+        return self.history[rows, np.arange(len(steps))]
+
+    def after_step(self, obs: np.ndarray, rngs: EnvGenerators, steps: np.ndarray) -> np.ndarray:
+        """The step's output: measure every env, return what they deliver."""
+        self.measure(obs, rngs, steps, np.ones(len(steps), dtype=bool))
+        return self.delivered(steps)
+
+    def observe(self, obs: np.ndarray, rngs: EnvGenerators, steps: np.ndarray) -> np.ndarray:
+        """The observation view: envs not yet measured in this episode are measured now (from
+        ``obs``); the others return what their last step delivered (no new draws, so calling
+        ``observe`` again changes nothing)."""
+        self.measure(obs, rngs, steps, self.fresh.copy())
+        return self.delivered(steps)
