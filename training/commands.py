@@ -1,4 +1,4 @@
-"""``uav-pursuit train`` and ``uav-pursuit compare`` (heavy imports happen inside)."""
+"""``uav-pursuit train``, ``compare`` and ``sensitivity`` (heavy imports happen inside)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,13 @@ def _compare(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def _sensitivity(args: argparse.Namespace, argv: list[str]) -> int:
+    from .sensitivity import run
+
+    run(args)
+    return 0
+
+
 def add_subcommands(sub) -> None:
     from .compare import EPILOG as COMPARE_EPILOG
     from .compare import add_compare_args
@@ -38,3 +45,12 @@ def add_subcommands(sub) -> None:
                        epilog=COMPARE_EPILOG)
     add_compare_args(p)
     p.set_defaults(func=_compare)
+
+    from .sensitivity import add_sensitivity_args
+
+    p = sub.add_parser("sensitivity", help="the tracker and learned policies against sensor-noise levels",
+                       description="Cost, minimum separation and collisions against observation noise, dropout "
+                                   "and delay levels (uav_pursuit_env.sensors) on a seeded suite, with 95 % BCa "
+                                   "intervals, and the level at which collisions double.")
+    add_sensitivity_args(p)
+    p.set_defaults(func=_sensitivity)
