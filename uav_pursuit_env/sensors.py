@@ -26,12 +26,17 @@ affected: the target agent's observation (``evader="agent"``), the global state,
 rewards and every metric (tracking cost, minimum separation, collisions, safety cost) come
 from the true state.
 
-Randomness: each env draws from its own generator (``core.rngs``,
-:mod:`uav_pursuit_env.seeding`), a fixed block of ``4 + 5 K`` uniform doubles per UAV per
-measurement whenever noise or dropout is on (Gaussians by Box-Muller, so the same uniforms
-give the same standard normals whatever the standard deviations: runs at different noise
-levels share their random numbers), after the step's evader draws. A seeded episode is
-therefore reproduced exactly and does not depend on the other envs of its batch. Delay
+Randomness: each env's sensor noise comes from its own *sensor stream*, a generator seeded
+with a child (``SeedSequence.spawn``) of the seed sequence of that env's generator
+(``core.rngs[e]``, :mod:`uav_pursuit_env.seeding`), derived again whenever the core gives
+the env a new generator (``seed``, ``reset(seed=...)``). Spawning does not advance the
+env's generator, so the scenario's and the evader's draws are exactly those of the
+noise-free env: with the same seeds and actions, the true trajectory (and every reward and
+metric) is the same with and without noise, even for random evaders. A seeded episode is
+reproduced exactly and does not depend on the other envs of its batch. Whenever noise or
+dropout is on, a measurement draws a fixed block of ``4 + 5 K`` uniform doubles per UAV
+(Gaussians by Box-Muller, so the same uniforms give the same standard normals whatever the
+standard deviations: runs at different noise levels share their random numbers); delay
 alone draws nothing.
 
 Bounds: Gaussian noise is unbounded, so the entries it perturbs lose their finite
@@ -52,10 +57,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .observation import MASK, NEIGHBOR_DIM, OWN_DIM, REL_POS, REL_VEL, TARGET_POS, TARGET_VEL
+from .seeding import EnvGenerators
 
 if TYPE_CHECKING:  # pragma: no cover
     from .config import UAVPursuitConfig
-    from .seeding import EnvGenerators
 
 __all__ = ["SENSOR_FIELDS", "SensorModel", "draws_per_uav", "sensors_active"]
 
@@ -112,6 +117,19 @@ class SensorModel:
         self.random = _random(cfg)
         self.history = np.zeros((self.delay + 1, num_envs, n_uavs, obs_dim), dtype=np.float32)
         self.fresh = np.ones(num_envs, dtype=bool)
+        self.streams = EnvGenerators([np.random.default_rng(0) for _ in range(num_envs)])  # set by _sync
+        self._parents: list[np.random.Generator | None] = [None] * num_envs
+
+    def _sync(self, rngs: EnvGenerators) -> None:
+        """Derive the sensor stream of every env whose generator in ``rngs`` is new."""
+        new = [e for e in range(len(self._parents)) if rngs[e] is not self._parents[e]]
+        if not new:
+            return
+        mask = np.zeros(len(self._parents), dtype=bool)
+        mask[new] = True
+        self.streams.reseed([rngs[e].bit_generator.seed_seq.spawn(1)[0] for e in new], mask)
+        for e in new:
+            self._parents[e] = rngs[e]
 
     def start(self, mask: np.ndarray) -> None:
         """New episodes in the envs where ``mask`` is true: their history is empty."""
@@ -142,11 +160,16 @@ class SensorModel:
 
     def measure(self, obs: np.ndarray, rngs: EnvGenerators, steps: np.ndarray, mask: np.ndarray) -> None:
         """Record the measurement of step ``steps[e]`` of every env ``e`` where ``mask`` is
-        true, from its exact observation ``obs[e]`` (``obs (E, N, D)``)."""
+        true, from its exact observation ``obs[e]`` (``obs (E, N, D)``); the noise of env ``e``
+        comes from the sensor stream derived from ``rngs[e]``."""
         idx = np.flatnonzero(mask)
         if not len(idx):
             return
-        meas = self.corrupt(obs[idx], rngs[idx]) if self.random else obs[idx]
+        if self.random:
+            self._sync(rngs)
+            meas = self.corrupt(obs[idx], self.streams[idx])
+        else:
+            meas = obs[idx]
         rows = steps[idx] % (self.delay + 1)
         self.history[rows, idx] = meas
         first = self.fresh[idx]
