@@ -195,7 +195,8 @@ def test_the_sensor_stream_is_a_child_of_the_env_seed_and_leaves_the_env_generat
     # env 1's noise: its seed 8's first child stream, one block of 4 + 5 K uniforms per UAV per step
     stream = np.random.default_rng(np.random.SeedSequence(8).spawn(1)[0])
     u = stream.random((4, cfg.n_uavs, draws_per_uav(cfg.k)))[3]  # the 4th measurement
-    z = np.sqrt(-2 * np.log1p(-u[:, 0]))[:, None] * np.array([np.cos(2 * np.pi * u[:, 1]), np.sin(2 * np.pi * u[:, 1])]).T
+    r, angle = np.sqrt(-2 * np.log1p(-u[:, 0])), 2 * np.pi * u[:, 1]
+    z = np.stack((r * np.cos(angle), r * np.sin(angle)), axis=-1)  # Box-Muller
     expected = (o_ref[1, :, 0:2].astype(np.float64) + 10.0 / cfg.obs_pos_scale * z).astype(np.float32)
     assert np.array_equal(o[1, :, 0:2], expected)
 
@@ -373,3 +374,91 @@ def test_field_docs_list_the_sensor_fields():
     for f in SENSOR_FIELDS:
         assert docs[f].section == "sensors" and "Range" in docs[f].doc
     assert json.loads(UAVPursuitConfig(obs_delay=3).to_json())["obs_delay"] == 3
+
+
+# ------------------------------------------------------------------------------ uav-pursuit sensitivity
+def _tiny_suite(tmp_path):
+    suite = tmp_path / "tiny.json"
+    suite.write_text(json.dumps({"name": "tiny", "env": {"n_uavs": 2, "max_cycles": 12, "collision_distance": 150.0},
+                                 "seeds": [1, 2, 3, 4]}))
+    return suite
+
+
+def test_sensitivity_command_on_a_tiny_budget(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import csv
+
+    from training.policy import pretrained_names
+    from uav_pursuit_cli import main
+
+    models = [m for m in ("ppo_2uav_worst_case",) if m in pretrained_names()]
+    out = tmp_path / "sens"
+    argv = ["sensitivity", "--suite", str(_tiny_suite(tmp_path)), "--kinds", "", "--levels", "pos=50,0",
+            "--levels", "delay=2", "--levels", "dropout=1", "--models", ",".join(models), "--n-boot", "200",
+            "--out", str(out)]
+    assert main(argv) == 0
+    assert "Collision doubling" in capsys.readouterr().out
+    for f in ("sensitivity.csv", "sensitivity.json", "episodes.csv", "doubling.md", "config.json",
+              "sensitivity_pos.png", "sensitivity_delay.png", "sensitivity_dropout.png"):
+        assert (out / f).is_file(), f
+    rows = list(csv.DictReader((out / "sensitivity.csv").open()))
+    policies = 1 + len(models)
+    assert len(rows) == policies * 6  # 3 kinds x (0 and one level)
+    res = json.loads((out / "sensitivity.json").read_text())
+    assert res["episodes"] == 4 and len(res["doubling"]) == policies * 3
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["levels"] == {"pos": [0.0, 50.0], "delay": [0.0, 2.0], "dropout": [0.0, 1.0]}
+    assert cfg["env"]["obs_noise_target_pos"] == 0.0 and cfg["seeds"] == [1, 2, 3, 4]
+    # every kind's level 0 is the same run (the suite's config): identical statistics
+    zero = [r for r in rows if float(r["level"]) == 0.0 and r["policy"] == "tracker a=0.02"]
+    assert len({(r["tracking_cost_mean"], r["collisions_total"]) for r in zero}) == 1
+    for r in rows:
+        lo, est, hi = (float(r[f"tracking_cost_mean{s}"]) for s in ("_lo", "", "_hi"))
+        assert lo <= est <= hi
+    # dropout 1 hides every neighbour: the tracker's ground-truth metrics are still measured
+    tr = {(r["kind"], float(r["level"])): r for r in rows if r["policy"] == "tracker a=0.02"}
+    assert int(tr["dropout", 1.0]["episodes"]) == 4
+    ep = list(csv.DictReader((out / "episodes.csv").open()))
+    assert len(ep) == policies * 4 * 4  # 4 distinct configs x 4 episodes
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--levels", "dropout=1.5"], "dropout"),
+    (["--levels", "delay=1.5"], "delay"),
+    (["--kinds", "bogus"], "unknown noise kind"),
+    (["--set", "obs_delay=-1"], "obs_delay"),
+])
+def test_sensitivity_bad_input_is_an_error_and_writes_nothing(tmp_path, capsys, extra, message):
+    from uav_pursuit_cli import main
+
+    out = tmp_path / "out"
+    assert main(["sensitivity", "--suite", str(_tiny_suite(tmp_path)), "--models", "", *extra,
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_sensitivity_levels_argument_is_checked_by_argparse(tmp_path, capsys):
+    from uav_pursuit_cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["sensitivity", "--levels", "pos=-3", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and "levels must be finite numbers >= 0" in capsys.readouterr().err
+
+
+def test_doubling_reads_the_counts():
+    from training.sensitivity import doubling
+
+    def row(level, c, ratio=None):
+        return {"policy": "p", "kind": "pos", "level": level, "episodes": 10, "collisions_total": c,
+                "collision_ratio": ratio, "collision_ratio_lo": ratio, "collision_ratio_hi": ratio}
+
+    d = doubling([row(0.0, 4), row(10.0, 6, 1.5), row(20.0, 10, 2.5)], "p", "pos")
+    assert d["doubling_level"] == 20.0 and d["collisions_at_doubling"] == 10
+    assert d["doubling_level_interpolated"] == pytest.approx(10.0 + 10.0 * (8 - 6) / (10 - 6))
+    assert d["doubling_level_significant"] == 20.0
+    d = doubling([row(0.0, 4), row(10.0, 5, 1.2)], "p", "pos")
+    assert d["doubling_level"] is None and "do not double" in d["note"]
+    d = doubling([row(0.0, 0), row(10.0, 3)], "p", "pos")
+    assert d["doubling_level"] is None and d["first_level_with_collisions"] == 10.0 and "undefined" in d["note"]
