@@ -116,6 +116,9 @@ _IRRELEVANT_FIELDS = frozenset(
         "terminate_on_collision", "obs_pos_scale", "obs_vel_scale", "render_size", "render_view",
         "separation_substeps",  # no longer used: the in-step minimum is exact
         "continuous_actions",  # how actions are encoded, not what the dynamics allow
+        # what the UAVs observe (uav_pursuit_env.sensors), not what the dynamics allow
+        "obs_noise_target_pos", "obs_noise_target_vel", "obs_noise_neighbor_pos", "obs_noise_neighbor_vel",
+        "obs_dropout", "obs_delay",
     }
 )
 
