@@ -405,7 +405,10 @@ def test_sensitivity_command_on_a_tiny_budget(tmp_path, capsys):
     policies = 1 + len(models)
     assert len(rows) == policies * 6  # 3 kinds x (0 and one level)
     res = json.loads((out / "sensitivity.json").read_text())
-    assert res["episodes"] == 4 and len(res["doubling"]) == policies * 3
+    assert res["episodes"] == 4 and len(res["doubling"]) == policies * 3 * 2  # all / certified-avoidable episodes
+    assert (out / "certificates.json").is_file() and 0 <= res["certified_avoidable"] <= 4
+    for r in rows:
+        assert int(r["collisions_total_avoidable"]) <= int(r["collisions_total"])
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["levels"] == {"pos": [0.0, 50.0], "delay": [0.0, 2.0], "dropout": [0.0, 1.0]}
     assert cfg["env"]["obs_noise_target_pos"] == 0.0 and cfg["seeds"] == [1, 2, 3, 4]

@@ -25,12 +25,17 @@ generator, so levels share their random numbers). The metrics are the ground-tru
 (rewards and metrics never see the noise): mean tracking cost, mean minimum separation and
 collisions per episode, each with a 95 % BCa bootstrap interval
 (:mod:`uav_pursuit_env.stats`), and the collisions' paired ratio to the zero-noise level.
+The collisions are also counted over the certified-avoidable episodes only (the episodes'
+avoidability certificates, :mod:`uav_pursuit_env.safety`: the suite's bundled ones, or
+computed once and cached in ``--out``; ``--no-certify`` skips them): many collisions of a
+crowded suite happen in episodes that start in collision, whatever the policy observes.
 
 Writes to ``--out``: ``config.json`` (suite, env, levels, policies), ``sensitivity.csv``
 and ``sensitivity.json`` (one row per kind, level and policy; raw SI values, intervals as
 estimate, ``_lo``, ``_hi``; the JSON adds the doubling table), ``episodes.csv``,
-``doubling.md`` (per policy and kind, the first level at which the collisions reach twice
-the zero-noise count) and ``sensitivity_<kind>.png`` (one panel per metric, x = level).
+``doubling.md`` (per policy, kind and episode set, the first level at which the collisions
+reach twice the zero-noise count), ``certificates.json`` (when computed) and
+``sensitivity_<kind>.png`` (one panel per metric, x = level).
 """
 
 from __future__ import annotations
@@ -159,9 +164,13 @@ def resolve_levels(kinds, given: list[tuple[str, list[float]]]) -> dict[str, lis
 
 
 # ------------------------------------------------------------------------------ statistics
-def level_statistics(cost, min_sep, collisions, ref_collisions=None, n_boot: int = 10000) -> dict[str, Any]:
+def level_statistics(cost, min_sep, collisions, ref_collisions=None, avoidable=None,
+                     n_boot: int = 10000) -> dict[str, Any]:
     """Means with 95 % BCa intervals; the collisions' paired ratio to ``ref_collisions``
-    (undefined, ``None``, when the reference has none)."""
+    (undefined, ``None``, when the reference has none). ``avoidable`` (a boolean per
+    episode: certified avoidable) adds the same counts and ratio over those episodes only
+    (``*_avoidable``): collisions a policy could have avoided, without those of episodes that
+    start in collision or cannot be escaped."""
     from uav_pursuit_env.stats import bootstrap_mean, paired_ratio
 
     coll = np.asarray(collisions, dtype=np.float64)
@@ -169,44 +178,55 @@ def level_statistics(cost, min_sep, collisions, ref_collisions=None, n_boot: int
     for name, x in (("tracking_cost", cost), ("min_separation", min_sep), ("collisions", coll)):
         iv = bootstrap_mean(np.asarray(x, dtype=np.float64), n_boot=n_boot)
         row.update({f"{name}_mean": iv.estimate, f"{name}_mean_lo": iv.lo, f"{name}_mean_hi": iv.hi})
-    row["collisions_total"] = int(coll.sum())
-    row["episodes_with_collision"] = int(np.sum(coll > 0))
-    row["collision_ratio"] = row["collision_ratio_lo"] = row["collision_ratio_hi"] = None
-    if ref_collisions is not None and np.sum(ref_collisions) > 0:
-        iv = paired_ratio(coll, np.asarray(ref_collisions, dtype=np.float64), n_boot=n_boot)
-        row.update({"collision_ratio": iv.estimate, "collision_ratio_lo": iv.lo, "collision_ratio_hi": iv.hi})
+    groups = [("", np.ones(len(coll), dtype=bool))]
+    if avoidable is not None:
+        groups.append(("_avoidable", np.asarray(avoidable, dtype=bool)))
+    for sfx, sel in groups:
+        row[f"collisions_total{sfx}"] = int(coll[sel].sum())
+        row[f"episodes_with_collision{sfx}"] = int(np.sum(coll[sel] > 0))
+        row[f"collision_ratio{sfx}"] = row[f"collision_ratio{sfx}_lo"] = row[f"collision_ratio{sfx}_hi"] = None
+        if ref_collisions is not None and np.sum(np.asarray(ref_collisions)[sel]) > 0 and sel.sum() > 1:
+            iv = paired_ratio(coll[sel], np.asarray(ref_collisions, dtype=np.float64)[sel], n_boot=n_boot)
+            row.update({f"collision_ratio{sfx}": iv.estimate, f"collision_ratio{sfx}_lo": iv.lo,
+                        f"collision_ratio{sfx}_hi": iv.hi})
+    if avoidable is not None:
+        row["episodes_avoidable"] = int(np.sum(avoidable))
     return row
 
 
-def doubling(rows: list[dict[str, Any]], policy: str, kind: str) -> dict[str, Any]:
+def doubling(rows: list[dict[str, Any]], policy: str, kind: str, episodes: str = "all") -> dict[str, Any]:
     """The first level of ``kind`` at which ``policy``'s collision count reaches twice its
     zero-noise count (and the first at which the paired ratio's lower bound reaches 2), with
-    a linear interpolation of the crossing between the two levels around it."""
+    a linear interpolation of the crossing between the two levels around it. ``episodes``:
+    ``"all"`` or ``"avoidable"`` (the certified-avoidable episodes only)."""
+    sfx = "" if episodes == "all" else "_avoidable"
+    total, ratio = f"collisions_total{sfx}", f"collision_ratio{sfx}"
     sel = sorted((r for r in rows if r["policy"] == policy and r["kind"] == kind), key=lambda r: r["level"])
     base = next(r for r in sel if r["level"] == 0.0)
-    c0 = base["collisions_total"]
-    out: dict[str, Any] = {"policy": policy, "kind": kind, "unit": UNITS[kind], "episodes": base["episodes"],
+    c0 = base[total]
+    out: dict[str, Any] = {"policy": policy, "kind": kind, "unit": UNITS[kind], "episodes": episodes,
+                           "n_episodes": base.get(f"episodes{sfx}", base["episodes"]),
                            "collisions_at_zero": c0, "levels": [r["level"] for r in sel],
-                           "collisions": [r["collisions_total"] for r in sel],
+                           "collisions": [r[total] for r in sel],
                            "doubling_level": None, "doubling_level_interpolated": None,
                            "doubling_level_significant": None, "first_level_with_collisions": None}
-    out["first_level_with_collisions"] = next((r["level"] for r in sel if r["collisions_total"] > 0), None)
+    out["first_level_with_collisions"] = next((r["level"] for r in sel if r[total] > 0), None)
     if c0 == 0:
         out["note"] = "no collision at zero noise: doubling is undefined (see first_level_with_collisions)"
         return out
     prev = base
     for r in sel[1:]:
-        if r["collisions_total"] >= 2 * c0:
+        if r[total] >= 2 * c0:
             out["doubling_level"] = r["level"]
-            out["collisions_at_doubling"] = r["collisions_total"]
-            out["ratio_at_doubling"] = [r["collision_ratio"], r["collision_ratio_lo"], r["collision_ratio_hi"]]
-            c_prev, c_now = prev["collisions_total"], r["collisions_total"]
+            out["collisions_at_doubling"] = r[total]
+            out["ratio_at_doubling"] = [r[ratio], r[f"{ratio}_lo"], r[f"{ratio}_hi"]]
+            c_prev, c_now = prev[total], r[total]
             frac = (2 * c0 - c_prev) / (c_now - c_prev) if c_now > c_prev else 1.0
             out["doubling_level_interpolated"] = prev["level"] + frac * (r["level"] - prev["level"])
             break
         prev = r
     out["doubling_level_significant"] = next(
-        (r["level"] for r in sel if r["collision_ratio_lo"] is not None and r["collision_ratio_lo"] >= 2.0), None)
+        (r["level"] for r in sel if r[f"{ratio}_lo"] is not None and r[f"{ratio}_lo"] >= 2.0), None)
     if out["doubling_level"] is None:
         out["note"] = f"collisions do not double within the levels tested (up to {sel[-1]['level']:g} {UNITS[kind]})"
     return out
@@ -218,9 +238,11 @@ def doubling_markdown(table: list[dict[str, Any]], n: int, suite: str) -> str:
              "Doubling level: the first level tested with at least twice the zero-noise count "
              "(interpolated: linear between the levels around it); significant: the first level whose 95 % BCa "
              "interval of the paired collision ratio lies above 2.", "",
-             "| policy | kind | unit | collisions at 0 | doubling level | interpolated | ratio there [95 % CI] "
-             "| significant | collisions per level |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Episodes: all, or only the certified-avoidable ones (uav_pursuit_env.safety; the collisions a policy "
+             "could have avoided).", "",
+             "| policy | kind | unit | episodes | collisions at 0 | doubling level | interpolated "
+             "| ratio there [95 % CI] | significant | collisions per level |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(x):
         return "—" if x is None else f"{x:.3g}"
@@ -232,7 +254,8 @@ def doubling_markdown(table: list[dict[str, Any]], n: int, suite: str) -> str:
         dl = f(d["doubling_level"]) if d["collisions_at_zero"] else "undefined (0 at zero noise)"
         if d["collisions_at_zero"] and d["doubling_level"] is None:
             dl = "not reached"
-        lines.append(f"| {d['policy']} | {d['kind']} | {d['unit']} | {d['collisions_at_zero']} | {dl} "
+        lines.append(f"| {d['policy']} | {d['kind']} | {d['unit']} | {d['episodes']} ({d['n_episodes']}) "
+                     f"| {d['collisions_at_zero']} | {dl} "
                      f"| {f(d['doubling_level_interpolated'])} | {rat_s} | {f(d['doubling_level_significant'])} "
                      f"| {per} |")
     return "\n".join(lines) + "\n"
@@ -275,15 +298,30 @@ def plot_kind(rows: list[dict[str, Any]], kind: str, path: Path, title: str) -> 
 # ------------------------------------------------------------------------------ the study
 def sensitivity(suite: dict, cfg, policies: list[tuple[str, str, Any]], levels: dict[str, list[float]], out: Path,
                 episodes: int | None = None, joint_unit: dict[str, float] | None = None, progress: bool = True,
-                n_boot: int = 10000) -> dict[str, Any]:
+                n_boot: int = 10000, certify: bool = True) -> dict[str, Any]:
     """Run every policy at every level; write the files (module docstring); return
-    ``{"rows", "doubling"}``. ``policies``: ``(name, kind, policy)``; ``cfg``: the suite's
-    config (its own sensor fields are the level-0 reference)."""
+    ``{"rows", "doubling"}``. ``policies``: ``(name, kind, make)`` with ``make(config)`` the
+    batched policy for the env ``config`` (the tracker checks observations against that
+    config's bounds, which noise widens); ``cfg``: the suite's config (its own sensor fields
+    are the level-0 reference). ``certify``: split the collisions by the episodes'
+    avoidability certificates (the suite's bundled ones when valid, else computed and cached
+    in ``out/certificates.json``; they depend on the true dynamics only, not on the noise)."""
     from tqdm.auto import tqdm
 
+    from uav_pursuit_env.results import certificate_class
     from uav_pursuit_env.rollout import rollout
 
     seeds = list(suite["seeds"])[: episodes or None]
+    classes, cert_source = None, "not computed (--no-certify)"
+    if certify:
+        from uav_pursuit_env.safety import certificates_for_episodes, certificates_path
+
+        stored = certificates_path(suite["path"]) if suite.get("path") else None
+        certs, cert_source = certificates_for_episodes(
+            cfg, seeds, stored=stored if stored is not None and stored.exists() else None,
+            cache=out / "certificates.json", suite=suite["name"])
+        classes = [certificate_class(c) for c in certs]
+    avoidable = None if classes is None else np.array([c == "avoidable" for c in classes])
     # the distinct configs: level 0 of every kind is the suite's config, run once
     configs: dict[tuple, Any] = {}
     points: list[tuple[str, float, tuple]] = []
@@ -300,7 +338,7 @@ def sensitivity(suite: dict, cfg, policies: list[tuple[str, str, Any]], levels: 
     bar = tqdm(total=len(jobs), desc="sensitivity", unit="run", disable=not tty)
     for (name, _, pol), key in jobs:
         t1 = time.perf_counter()
-        results[name, key] = rollout(configs[key], pol, seeds)
+        results[name, key] = rollout(configs[key], pol(configs[key]), seeds)
         bar.update(1)
         if progress and not tty:
             done = len(results)
@@ -315,20 +353,25 @@ def sensitivity(suite: dict, cfg, policies: list[tuple[str, str, Any]], levels: 
             res = results[name, key]
             row = {"kind": kind, "level": level, "unit": UNITS[kind], "policy": name, "policy_kind": pkind,
                    **level_statistics(res.tracking_cost, res.min_separation, res.collisions, ref.collisions,
-                                      n_boot=n_boot),
+                                      avoidable, n_boot=n_boot),
                    **dict(zip(SENSOR_FIELDS, key))}
             rows.append(row)
         for key in configs:
             res = results[name, key]
             ep_rows += [{"policy": name, **dict(zip(SENSOR_FIELDS, key)), "seed": s,
+                         "certificate": None if classes is None else classes[k],
                          "tracking_cost": float(res.tracking_cost[k]), "min_separation": float(res.min_separation[k]),
                          "collisions": int(res.collisions[k])} for k, s in enumerate(seeds)]
-    table = [doubling(rows, name, kind) for name, _, _ in policies for kind in levels]
+    subsets = ("all",) if classes is None else ("all", "avoidable")
+    table = [doubling(rows, name, kind, sub) for name, _, _ in policies for sub in subsets for kind in levels]
     write_csv(out / "sensitivity.csv", rows)
     write_csv(out / "episodes.csv", ep_rows)
-    write_json(out / "sensitivity.json", {"suite": suite["name"], "episodes": len(seeds), "rows": rows,
-                                          "doubling": table, "wall_s": round(time.perf_counter() - t0, 1)})
-    (out / "doubling.md").write_text(doubling_markdown(table, len(seeds), suite["name"]))
+    write_json(out / "sensitivity.json", {"suite": suite["name"], "episodes": len(seeds),
+                                          "certified_avoidable": None if avoidable is None else int(avoidable.sum()),
+                                          "certificates": cert_source, "rows": rows, "doubling": table,
+                                          "wall_s": round(time.perf_counter() - t0, 1)})
+    (out / "doubling.md").write_text(doubling_markdown(table, len(seeds), suite["name"])
+                                     + f"\nCertificates: {cert_source}.\n")
     title = f"{suite['name']}, {len(seeds)} episodes"
     for kind in levels:
         plot_kind(rows, kind, out / f"sensitivity_{kind}.png", title)
@@ -336,6 +379,24 @@ def sensitivity(suite: dict, cfg, policies: list[tuple[str, str, Any]], levels: 
 
 
 # ------------------------------------------------------------------------------ command line
+def _tracker_factory(alpha: float, r_th: float, options: dict[str, Any]):
+    from baselines import CollisionAvoidanceTracker
+
+    def make(config):
+        return CollisionAvoidanceTracker(config, alpha=alpha, r_th=r_th, **options).act_batch
+
+    make.source = "baselines.CollisionAvoidanceTracker"
+    return make
+
+
+def _fixed(policy):
+    def make(config):
+        return policy
+
+    make.source = str(getattr(policy, "path", ""))
+    return make
+
+
 def add_sensitivity_args(p: argparse.ArgumentParser) -> None:
     from baselines.commands import add_avoidance_args
 
@@ -356,6 +417,8 @@ def add_sensitivity_args(p: argparse.ArgumentParser) -> None:
                    help="learned models (run folders, zips or pretrained names), comma-separated, '' for none; "
                         "default: the shipped models of training.compare.DEMO_MODELS with the suite's team size")
     p.add_argument("--n-boot", type=positive_int, default=10000, help="bootstrap resamples per interval")
+    p.add_argument("--no-certify", action="store_true",
+                   help="do not split the collisions by the episodes' avoidability certificates")
     p.add_argument("--out", type=out_dir, default=Path("results/sensitivity"), help="output folder")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     add_avoidance_args(p)
@@ -383,10 +446,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     topts = tracker_options(args)
     for a in args.alpha:
         try:
-            tr = CollisionAvoidanceTracker(cfg, alpha=a, r_th=args.r_th, **topts)
+            CollisionAvoidanceTracker(cfg, alpha=a, r_th=args.r_th, **topts)  # bad options fail before any output
         except ValueError as exc:
             raise InputError(f"the tracker rejects these settings: {exc}") from None
-        policies.append((tracker_label(a), "tracker", tr.act_batch))
+        policies.append((tracker_label(a), "tracker", _tracker_factory(a, args.r_th, topts)))
     if args.models is None:
         shipped = pretrained_names()
         names = [m for m in DEMO_MODELS if m in shipped]
@@ -405,17 +468,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if explicit:
                 note(f"skipping {lp.name} (trained with {tcfg.n_uavs} UAVs, suite has {cfg.n_uavs})")
             continue
-        policies.append((lp.name, "learned", lp))
+        policies.append((lp.name, "learned", _fixed(lp)))
     if not policies:
         raise InputError("nothing to run (no alphas and no matching models)")
     seeds = list(suite["seeds"])[: args.episodes or None]
     out = prepare_out(args.out, env=cfg, suite={k: v for k, v in suite.items() if k != "seeds"}, seeds=seeds,
                       levels=levels, kind_fields={k: list(KINDS[k]) for k in levels}, joint_unit=args.joint_unit,
                       alphas=list(args.alpha), r_th=args.r_th, tracker=topts, n_boot=args.n_boot,
-                      policies=[{"name": n, "kind": k, "source": str(getattr(p, "path", ""))} for n, k, p in policies])
+                      certify=not args.no_certify,
+                      policies=[{"name": n, "kind": k, "source": getattr(p, "source", "")} for n, k, p in policies])
     t0 = time.perf_counter()
     res = sensitivity(suite, cfg, policies, levels, out, episodes=args.episodes, joint_unit=args.joint_unit,
-                      n_boot=args.n_boot)
+                      n_boot=args.n_boot, certify=not args.no_certify)
     print(f"\n({suite['name']}: {len(seeds)} episodes per level, {time.perf_counter() - t0:.1f} s)\n")
     print((out / "doubling.md").read_text())
     print(f"wrote {out}/sensitivity.csv, sensitivity.json, episodes.csv, doubling.md, config.json, "
