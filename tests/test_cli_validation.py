@@ -35,6 +35,9 @@ BAD = {
     "float_list": ["nan", "inf", "abc", "0,nan", "0,abc", "0.02,-1"],
     "out_dir": [""],
     "out_file": [],
+    # uav-pursuit sensitivity: KIND=L1,L2,... and pos=,vel=,dropout=,delay=
+    "_levels_arg": ["", "pos", "pos=", "pos=nan", "pos=inf", "pos=-1", "pos=0,abc", "bogus=1"],
+    "_joint_unit_arg": ["pos", "pos=nan", "pos=-1", "vel=abc", "bogus=1"],
 }
 #: Extra bad values for options whose range is narrower than their type's.
 EXTRA = {
