@@ -284,6 +284,9 @@ def plot_kind(rows: list[dict[str, Any]], kind: str, path: Path, title: str) -> 
             yerr = np.vstack((np.clip(y - lo, 0, None), np.clip(hi - y, 0, None)))
             yerr = np.where(np.isfinite(yerr), yerr, 0.0)
             ax.errorbar(x, y, yerr=yerr, fmt="o-", capsize=3, ms=4, label=p)
+        nonzero = sorted({r["level"] for r in sel if r["level"] > 0})
+        if len(nonzero) > 1 and nonzero[-1] / nonzero[0] > 30:  # levels over decades: linear near 0, then log
+            ax.set_xscale("symlog", linthresh=nonzero[0])
         ax.set_xlabel(f"{LABELS[kind]} [{UNITS[kind]}]")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
