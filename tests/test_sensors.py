@@ -465,3 +465,22 @@ def test_doubling_reads_the_counts():
     assert d["doubling_level"] is None and "do not double" in d["note"]
     d = doubling([row(0.0, 0), row(10.0, 3)], "p", "pos")
     assert d["doubling_level"] is None and d["first_level_with_collisions"] == 10.0 and "undefined" in d["note"]
+
+
+def test_the_tracker_never_reads_the_target_velocity():
+    """Target-velocity noise leaves the tracker's actions bit-identical (it assumes any target
+    velocity up to w_max); neighbour-velocity noise changes them (escape="cpa" reads them)."""
+    from baselines import CollisionAvoidanceTracker
+
+    cfg0 = UAVPursuitConfig(n_uavs=4)
+    for noise, same in (({"obs_noise_target_vel": 20.0}, True), ({"obs_noise_neighbor_vel": 20.0}, False)):
+        cfg1 = cfg0.replace(**noise)
+        a, b = UAVPursuitCore(cfg0, 3, seed=1), UAVPursuitCore(cfg1, 3, seed=1)
+        ta, tb = CollisionAvoidanceTracker(cfg0, alpha=0.02), CollisionAvoidanceTracker(cfg1, alpha=0.02)
+        oa, ob_ = a.observe(), b.observe()
+        equal = True
+        for _ in range(15):
+            ua, ub = ta.act_batch(oa), tb.act_batch(ob_)
+            equal &= np.array_equal(ua, ub)
+            oa, ob_ = a.step(ua).obs, b.step(ub).obs
+        assert equal == same, noise
