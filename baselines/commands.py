@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from uav_pursuit_env.backend import add_backend_args, backend_session
 from uav_pursuit_env.cli_args import (
     add_alpha_args,
     add_env_args,
@@ -40,10 +41,11 @@ def _evaluate(args, argv) -> int:
     kw = _avoidance_kw(args)
     _check_tracker(cfg, args.alpha, r_th=args.r_th, solver=args.solver, line_search=args.line_search, **kw)
     seeds = list(range(args.seed, args.seed + args.episodes))
-    out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
-                      line_search=args.line_search, seeds=[seeds[0], seeds[-1]], **kw)
-    evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search,
-             certify=not args.no_certify, **kw)
+    with backend_session(args.backend, args.address) as backend:  # connect before anything is written
+        out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, solver=args.solver,
+                          line_search=args.line_search, seeds=[seeds[0], seeds[-1]], **kw)
+        evaluate(cfg, args.alpha, seeds, out, r_th=args.r_th, solver=args.solver, line_search=args.line_search,
+                 certify=not args.no_certify, backend=backend, **kw)
     print((out / "summary.md").read_text())
     print(f"wrote {out}/summary.md, summary.csv, summary.json, episodes.csv, cost_vs_separation.png")
     return 0
@@ -89,10 +91,14 @@ def _sweep(args, argv) -> int:
     kw = _avoidance_kw(args)
     for c in cfgs.values():
         _check_tracker(c, alphas, r_th=args.r_th, line_search=args.line_search, **kw)
-    out = prepare_out(args.out, env={n: c.to_dict() for n, c in cfgs.items()}, alphas=alphas, runs=args.runs,
-                      r_th=args.r_th, seed0=args.seed, line_search=args.line_search, **kw)
-    summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
-                    line_search=args.line_search, **kw)
+    if args.backend == "ray" and args.workers is not None:
+        raise InputError("--workers sets the local processes; with --backend ray every CPU of the cluster works "
+                         "(`ray start --num-cpus N` sets a node's)")
+    with backend_session(args.backend, args.address) as backend:  # connect before anything is written
+        out = prepare_out(args.out, env={n: c.to_dict() for n, c in cfgs.items()}, alphas=alphas, runs=args.runs,
+                          r_th=args.r_th, seed0=args.seed, line_search=args.line_search, **kw)
+        summary = sweep(cfgs, alphas, args.runs, out, r_th=args.r_th, workers=args.workers, seed0=args.seed,
+                        line_search=args.line_search, backend=backend, **kw)
     cost_head = f"cost [{COST_UNIT}]"
     print(f"{'N':>3} {'alpha':>6} {'min sep mean':>13} {'std':>7} {'worst':>7} {cost_head:>13} {'coll':>5}")
     for r in summary["rows"]:
@@ -148,6 +154,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--no-certify", action="store_true",
                    help="skip the avoidability certificates (collisions are then not split by certificate)")
     add_avoidance_args(p)
+    add_backend_args(p)
     p.add_argument("--out", type=out_dir, default=Path("results/evaluate"), help="output folder")
     p.set_defaults(func=_evaluate)
 
@@ -167,5 +174,6 @@ def add_subcommands(sub) -> None:
     p.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
     p.add_argument("--line-search", choices=["exact", "sampling"], default="exact", help="Problem 1's line search")
     add_avoidance_args(p)
+    add_backend_args(p)
     p.add_argument("--out", type=out_dir, default=Path("results/sweep"), help="output folder")
     p.set_defaults(func=_sweep)

@@ -64,7 +64,7 @@ def episode_rows(res: RolloutResult, **extra) -> list[dict]:
 # ------------------------------------------------------------------------------ evaluate
 def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000.0,
              solver: str = "exact", line_search: str = "exact", progress: bool = True, certify: bool = True,
-             **tracker_kw) -> list[dict]:
+             backend=None, **tracker_kw) -> list[dict]:
     """Run the tracker at each ``alpha`` over the suite; write CSV/JSON/Markdown and the
     cost-versus-separation plot; return the summary rows. ``tracker_kw`` (e.g. ``centre``,
     ``escape``, ``activation``, ``budget``) go to the tracker.
@@ -74,7 +74,10 @@ def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000
     difference against it (:func:`uav_pursuit_env.results.add_statistics`). With ``certify``,
     each episode's avoidability certificate (:mod:`uav_pursuit_env.safety`, computed once and
     cached in ``out/certificates.json``) splits the episodes with a collision into certified
-    avoidable and not certified."""
+    avoidable and not certified.
+
+    ``backend``: ``None`` runs here; a :class:`uav_pursuit_env.backend.RayBackend` runs the
+    episodes as Ray tasks, with the same results (:mod:`uav_pursuit_env.backend`)."""
     from uav_pursuit_env.safety import certificates_for_episodes
 
     classes, notes = None, []
@@ -82,10 +85,15 @@ def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000
         certs, where = certificates_for_episodes(cfg, seeds, cache=out / "certificates.json")
         classes = [certificate_class(c) for c in certs]
         notes.append(f"Certificates: {where}.")
+    if backend is None:
+        runs = []
+        for a in alphas:
+            pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
+            runs.append(rollout(cfg, pol, seeds, progress=progress, desc=tracker_label(a)))
+    else:
+        runs = _evaluate_on_ray(backend, cfg, alphas, seeds, r_th, solver, line_search, progress, tracker_kw)
     summaries, results, rows = [], [], []
-    for a in alphas:
-        pol = tracker_policy(cfg, a, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
-        res = rollout(cfg, pol, seeds, progress=progress, desc=tracker_label(a))
+    for a, res in zip(alphas, runs):
         summaries.append({"policy": tracker_label(a), "kind": "tracker", "alpha": a, **res.summary()})
         results.append(res)
         ep = episode_rows(res, alpha=a)
@@ -102,6 +110,48 @@ def evaluate(cfg: UAVPursuitConfig, alphas, seeds, out: Path, r_th: float = 1000
     (out / "summary.md").write_text(summary_markdown(title, summaries, ref, classes, notes))
     plot_cost_vs_separation(summaries, out / "cost_vs_separation.png", title)
     return summaries
+
+
+def batch_independent(solver: str = "exact", line_search: str = "exact") -> bool:
+    """Whether an episode of the tracker is independent of the other episodes of its batch:
+    with the exact solver and line search (the sampling variants draw one generator for the
+    whole batch)."""
+    return solver == "exact" and line_search == "exact"
+
+
+_warm: set = set()
+
+
+def warm_up(cfg_dict: dict, solver: str = "exact", line_search: str = "exact") -> None:
+    """Load the compiled kernels of the env and the tracker in this process (a one-step
+    rollout of a throw-away tracker, once per process and variant), so a fresh Ray worker's
+    first task does not count that time as decision time. Nothing it touches is reused."""
+    key = (cfg_dict.get("n_uavs"), solver, line_search)
+    if key in _warm:
+        return
+    cfg = UAVPursuitConfig.from_dict({**cfg_dict, "max_cycles": 1})
+    rollout(cfg, tracker_policy(cfg, REF_ALPHA, solver=solver, line_search=line_search, seed=0), [0])
+    _warm.add(key)
+
+
+def _evaluate_task(task) -> RolloutResult:
+    """A Ray task of :func:`evaluate`: the tracker on a chunk of the suite."""
+    cfg_dict, alpha, seeds, r_th, solver, line_search, tracker_kw = task
+    warm_up(cfg_dict, solver, line_search)
+    cfg = UAVPursuitConfig.from_dict(cfg_dict)
+    pol = tracker_policy(cfg, alpha, r_th=r_th, solver=solver, line_search=line_search, seed=0, **tracker_kw)
+    return rollout(cfg, pol, seeds)
+
+
+def _evaluate_on_ray(backend, cfg, alphas, seeds, r_th, solver, line_search, progress, tracker_kw):
+    from uav_pursuit_env.backend import chunks, merge_results, parts_per_job
+
+    parts = parts_per_job(backend, len(alphas)) if batch_independent(solver, line_search) else 1
+    split = chunks(seeds, parts)
+    tasks = [(cfg.to_dict(), float(a), c, r_th, solver, line_search, dict(tracker_kw)) for a in alphas for c in split]
+    out = backend.map(_evaluate_task, tasks, desc="evaluate", unit="episode", weights=[len(t[2]) for t in tasks],
+                      progress=progress)
+    return [merge_results(out[k * len(split):(k + 1) * len(split)]) for k in range(len(alphas))]
 
 
 # ------------------------------------------------------------------------------ head-on
@@ -182,27 +232,18 @@ def _sweep_job(job):
 
 def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th: float = 1000.0,
           workers: int | None = None, seed0: int = 0, line_search: str = "exact", progress: bool = True,
-          **tracker_kw) -> dict:
+          backend=None, **tracker_kw) -> dict:
     """Monte Carlo over ``alpha`` for each team size; the same ``runs`` seeds everywhere.
     ``tracker_kw`` (e.g. ``centre``, ``head_on_cone_deg``, ``escape``, ``activation``, ``budget``)
-    go to the tracker."""
-    from tqdm.auto import tqdm
-
+    go to the tracker. ``backend``: ``None`` runs on ``workers`` local processes; a
+    :class:`uav_pursuit_env.backend.RayBackend` runs chunks of the jobs as Ray tasks, with the
+    same results (:mod:`uav_pursuit_env.backend`)."""
     seeds = list(range(seed0, seed0 + runs))
     jobs = [(cfgs[n].to_dict(), float(a), seeds, r_th, line_search, dict(tracker_kw)) for n in cfgs for a in alphas]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    results = []
-    tty = progress and sys.stderr.isatty()  # a log gets one summary line instead of a bar
-    t0 = time.perf_counter()
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", unit="job", disable=not tty):
-                results.append(r)
+    if backend is not None:
+        results = _sweep_on_ray(backend, jobs, seeds, line_search, progress)
     else:
-        for j in tqdm(jobs, desc="sweep", unit="job", disable=not tty):
-            results.append(_sweep_job(j))
-    if progress and not tty:
-        print(f"sweep: {len(jobs)} jobs of {runs} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        results = _sweep_local(jobs, workers, runs, progress)
     rows, per_run = [], []
     for n, a, ms, cost, coll in results:
         rows.append({
@@ -234,6 +275,44 @@ def sweep(cfgs: dict[int, UAVPursuitConfig], alphas, runs: int, out: Path, r_th:
     summary = {"rows": rows, "claims": claims, "seeds": [seeds[0], seeds[-1]]}
     (out / "sweep.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _sweep_local(jobs, workers, runs, progress):
+    """The jobs of :func:`sweep` on local processes."""
+    from tqdm.auto import tqdm
+
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    results = []
+    tty = progress and sys.stderr.isatty()  # a log gets one summary line instead of a bar
+    t0 = time.perf_counter()
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for r in tqdm(ex.map(_sweep_job, jobs), total=len(jobs), desc="sweep", unit="job", disable=not tty):
+                results.append(r)
+    else:
+        for j in tqdm(jobs, desc="sweep", unit="job", disable=not tty):
+            results.append(_sweep_job(j))
+    if progress and not tty:
+        print(f"sweep: {len(jobs)} jobs of {runs} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return results
+
+
+def _sweep_on_ray(backend, jobs, seeds, line_search, progress):
+    """The jobs of :func:`sweep` as Ray tasks: each cut into chunks of seeds (if batch
+    independent, :func:`batch_independent`), the chunks' arrays joined in seed order."""
+    from uav_pursuit_env.backend import chunks, parts_per_job
+
+    parts = parts_per_job(backend, len(jobs)) if batch_independent(line_search=line_search) else 1
+    split = chunks(seeds, parts)
+    tasks = [(*j[:2], c, *j[3:]) for j in jobs for c in split]
+    out = backend.map(_sweep_job, tasks, desc="sweep", unit="run", weights=[len(t[2]) for t in tasks],
+                      progress=progress)
+    results = []
+    for k in range(len(jobs)):
+        got = out[k * len(split):(k + 1) * len(split)]
+        n, a = got[0][:2]
+        results.append((n, a, *(np.concatenate([g[i] for g in got]) for i in (2, 3, 4))))
+    return results
 
 
 def _sweep_plot(rows, path: Path, n: int) -> None:

@@ -115,6 +115,7 @@ class Entry:
 
 def add_compare_args(p: argparse.ArgumentParser) -> None:
     from baselines.commands import add_avoidance_args
+    from uav_pursuit_env.backend import add_backend_args
 
     p.add_argument("--suite", default=None,
                    help=f"suite name in training/suites or a JSON path (default: {DEFAULT_SUITE})")
@@ -138,6 +139,7 @@ def add_compare_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     add_avoidance_args(p)
+    add_backend_args(p)
     add_env_args(p)
 
 
@@ -170,10 +172,14 @@ def compare_suite(
     episodes: int | None = None,
     progress: bool = True,
     tracker_kw: dict[str, Any] | None = None,
+    backend=None,
 ) -> list[dict[str, Any]]:
     """Run every policy on the suite; write the table, plot and GIFs; return the rows.
     ``tracker_kw`` (``centre``, ``escape``, ``activation``, ``budget``, ``head_on_cone_deg``)
-    go to the tracker (default: its default reading)."""
+    go to the tracker (default: its default reading). ``backend``: ``None`` runs here; a
+    :class:`uav_pursuit_env.backend.RayBackend` runs the episodes as Ray tasks, with the same
+    rows except the timing fields (:mod:`uav_pursuit_env.backend`): the tracker's episodes in
+    chunks, each learned policy as one task that loads the model itself (:func:`_compare_task`)."""
     from uav_pursuit_env.rollout import episode_frames, rollout
 
     from .policy import LearnedPolicy
@@ -216,23 +222,29 @@ def compare_suite(
     rows: list[dict[str, Any]] = []
     results = []
     episode_rows: list[dict[str, Any]] = []
-    for e in entries:
-        t0 = time.perf_counter()
-        res = rollout(
-            cfg,
-            e.policy,
-            seeds,
-            record=gif,
-            progress=progress,
-            desc=e.name,
-        )
+    if backend is None:
+        runs = []
+        for e in entries:
+            t0 = time.perf_counter()
+            res = rollout(
+                cfg,
+                e.policy,
+                seeds,
+                record=gif,
+                progress=progress,
+                desc=e.name,
+            )
+            runs.append((res, round(time.perf_counter() - t0, 2)))
+    else:
+        runs = _compare_on_ray(backend, cfg, entries, seeds, r_th, tracker_kw, gif, progress, suite["name"])
+    for e, (res, wall_s) in zip(entries, runs):
         rows.append(
             {
                 "policy": e.name,
                 "kind": e.kind,
                 "alpha": e.alpha,
                 **res.summary(),
-                "wall_s": round(time.perf_counter() - t0, 2),
+                "wall_s": wall_s,
                 "source": e.source,
             }
         )
@@ -255,6 +267,87 @@ def compare_suite(
     title = f"{suite['name']} ({len(seeds)} episodes)"
     plot_cost_vs_separation(rows, out / "cost_vs_separation.png", title)
     return rows
+
+
+def model_digests(path: str | Path) -> dict[str, str]:
+    """``file -> sha256`` of what loading the model at ``path`` reads (the model, its
+    ``vecnormalize*.pkl`` and ``config.yaml``), found as :class:`.policy.LearnedPolicy` finds them."""
+    from .policy import resolve_model_path, sha256
+
+    model, vn, folder = resolve_model_path(path)
+    files = [model, vn, folder / "config.yaml"]
+    return {str(f): sha256(f) for f in files if f is not None and f.is_file()}
+
+
+_WORKER_POLICIES: dict[tuple, Any] = {}
+
+
+def _worker_policy(path: str, name: str, shielded: bool, digests: dict[str, str]):
+    """The learned policy in a Ray worker: loaded from ``path`` on the worker's machine (as
+    :class:`.policy.LearnedPolicy` does, shipped models checked against their manifest), after
+    checking that its files have the sha256 the driver saw; cached per worker process."""
+    from .policy import LearnedPolicy
+
+    here = model_digests(path)
+    if here != digests:
+        bad = sorted(set(here) ^ set(digests) | {f for f in here if digests.get(f) != here[f]})
+        raise InputError(f"model {name} on this Ray worker differs from the driver's copy ({', '.join(bad)}): "
+                         "install the same files on every node")
+    key = (path, name, shielded, tuple(sorted(digests.items())))
+    if key not in _WORKER_POLICIES:
+        _WORKER_POLICIES[key] = LearnedPolicy(path, name=name, shielded=shielded)
+    return _WORKER_POLICIES[key]
+
+
+def _compare_task(task):
+    """A Ray task of :func:`compare_suite`: ``(RolloutResult, seconds)`` of one policy on
+    some of the suite's seeds. A tracker is built from its options, a learned policy loaded
+    by the worker (:func:`_worker_policy`); no policy object travels."""
+    from baselines.experiments import warm_up
+    from uav_pursuit_env.config import UAVPursuitConfig
+    from uav_pursuit_env.rollout import rollout
+
+    kind, cfg_dict, spec, seeds, record = task
+    warm_up(cfg_dict)
+    cfg = UAVPursuitConfig.from_dict(cfg_dict)
+    if kind == "tracker":
+        alpha, r_th, tracker_kw = spec
+        policy = _tracker(cfg, alpha, r_th, **tracker_kw)
+    else:
+        policy = _worker_policy(*spec)
+    t0 = time.perf_counter()
+    res = rollout(cfg, policy, seeds, record=record)
+    return res, time.perf_counter() - t0
+
+
+def _compare_on_ray(backend, cfg, entries, seeds, r_th, tracker_kw, gif, progress, suite_name):
+    """Every entry's ``(RolloutResult, wall_s)`` from Ray tasks, in entry order. The tracker's
+    seeds are cut into chunks (it is batch independent); a learned policy runs the whole
+    suite in one task, the batch the local backend runs (PyTorch is not batch independent).
+    ``wall_s`` is the sum of the entry's task times; with ``gif`` only the chunk holding the
+    suite's first episode records trajectories."""
+    from uav_pursuit_env.backend import chunks, merge_results, parts_per_job
+
+    n_tracker = sum(e.kind == "tracker" for e in entries)
+    parts = parts_per_job(backend, max(1, n_tracker))
+    tasks, owner = [], []
+    for k, e in enumerate(entries):
+        if e.kind == "tracker":
+            split = chunks(seeds, parts)
+            spec = (float(e.alpha), float(r_th), dict(tracker_kw))
+        else:
+            split = [list(seeds)]
+            spec = (str(e.policy.path), e.name, e.policy.shield is not None, model_digests(e.policy.path))
+        for i, c in enumerate(split):
+            tasks.append((e.kind, cfg.to_dict(), spec, c, gif and i == 0))
+            owner.append(k)
+    out = backend.map(_compare_task, tasks, desc=f"compare {suite_name}", unit="episode",
+                      weights=[len(t[3]) for t in tasks], progress=progress)
+    runs = []
+    for k in range(len(entries)):
+        got = [r for r, o in zip(out, owner) if o == k]
+        runs.append((merge_results([g[0] for g in got]), round(sum(g[1] for g in got), 2)))
+    return runs
 
 
 CSV_FIELDS = (*SUMMARY_FIELDS, "wall_s", "source")
@@ -304,6 +397,13 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             except ValueError as exc:
                 raise InputError(f"the tracker rejects these settings: {exc}") from None
         jobs.append((suite, cfg, Path(out or Path("results/compare") / _safe(suite["name"]))))
+    from uav_pursuit_env.backend import backend_session
+
+    with backend_session(getattr(args, "backend", "local"), getattr(args, "address", None)) as backend:
+        return _run_jobs(args, jobs, models, alphas, backend, out_root if args.demo else None)
+
+
+def _run_jobs(args, jobs, models, alphas, backend, demo_root):
     all_rows = []
     for suite, cfg, out in jobs:
         t0 = time.perf_counter()
@@ -318,6 +418,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             gif_every=args.gif_every,
             episodes=args.episodes,
             tracker_kw=tracker_options(args),
+            backend=backend,
         )
         n = min(len(suite["seeds"]), args.episodes or len(suite["seeds"]))
         print(f"\n({suite['name']}: {n} episodes in {time.perf_counter() - t0:.1f} s)\n")
@@ -327,8 +428,8 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             "cost_vs_separation.png" + ("" if args.no_gif else ", anim_*.gif")
         )
         all_rows.extend({"suite": suite["name"], **r} for r in rows)
-    if args.demo:
+    if demo_root is not None:
         parts = [(out / "results.md").read_text() for _, _, out in jobs]
-        (out_root / "summary.md").write_text("\n".join(parts))
-        print(f"wrote {out_root}/summary.md")
+        (demo_root / "summary.md").write_text("\n".join(parts))
+        print(f"wrote {demo_root}/summary.md")
     return all_rows

@@ -1,0 +1,264 @@
+"""Where the seeded episodes of ``sweep``, ``evaluate`` and ``compare`` run: in this process
+(``local``, the default) or as tasks on a Ray cluster (``ray``).
+
+Ray is imported only when the ``ray`` backend is used, so the package imports without it;
+a missing Ray is an :class:`~uav_pursuit_env.errors.InputError` naming the extra
+(``pip install 'uav-pursuit[ray]'``).
+
+``--address`` follows :func:`ray.init`: omitted, Ray connects to the cluster named by the
+environment variable ``RAY_ADDRESS``, else to the latest cluster started on this machine
+(``ray start``), else starts a private local one for the run (shut down at its end);
+``auto`` connects to an existing cluster or fails; ``local`` always starts a private one;
+``HOST:PORT`` (``ray start --head``'s GCS port, 6379 by default) or ``ray://HOST:PORT``
+connects to that cluster. A concrete address is first checked with a plain TCP connection
+(5 s timeout), because :func:`ray.init` retries an unreachable address for minutes; an
+unreachable one is an ``InputError`` raised before anything is written.
+
+Same numbers as the local backend
+    A task is a batch of seeded episodes, run by the same :func:`~uav_pursuit_env.rollout.rollout`
+    the local backend calls; results come back in task order. An episode's result does not
+    depend on the other episodes of its batch for the env (:mod:`uav_pursuit_env.rollout`)
+    and for the tracker with the exact solver and exact line search (per-UAV numba code), so
+    their seeds are split into chunks (:func:`chunks`). Two policies are *not* batch
+    independent, and run as one task holding exactly the batch the local backend runs: the
+    tracker's sampling variants (one generator drawn by the whole batch) and learned
+    policies (PyTorch's matrix products round differently for different batch sizes; the
+    last bits of the costs differ). The CSV/JSON rows are then bit-identical to the local
+    backend's, in the same order, except the timing fields (``decision_time_us``,
+    ``wall_s``), which are measurements.
+
+Threads
+    Every task asks Ray for one CPU, and its worker runs numba, OpenMP, MKL and PyTorch on
+    one thread (``NUMBA_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, ``MKL_NUM_THREADS=1`` in the
+    job's ``runtime_env`` for the workers Ray starts, and :func:`_one_thread` in each task
+    for workers that already ran), so a node runs as many tasks as it has CPUs without
+    oversubscribing them (see :mod:`uav_pursuit_env.parallel`).
+
+Ctrl-C cancels the pending tasks, disconnects from (or stops the private) Ray and
+re-raises ``KeyboardInterrupt``.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from .errors import InputError, UAVPursuitError
+
+BACKENDS = ("local", "ray")
+#: Environment of the Ray workers: one thread per task.
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "OPENBLAS_NUM_THREADS": "1"}
+#: Seconds to wait for a TCP connection to a concrete ``--address``.
+CONNECT_TIMEOUT = 5.0
+#: Smallest chunk of a batch-independent job (a batched rollout is cheaper per episode).
+MIN_CHUNK = 8
+#: Ray tasks per CPU of the cluster (so a slow chunk does not leave CPUs idle at the end).
+TASKS_PER_CPU = 2
+
+
+def add_backend_args(p) -> None:
+    """``--backend`` and ``--address`` (module docstring)."""
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="where the episodes run: this machine's processes ('local') or Ray tasks ('ray'; "
+                        "needs the 'ray' extra); both give the same numbers for the same seeds")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="Ray cluster to use with --backend ray: HOST:PORT of `ray start --head` (or ray://HOST:PORT), "
+                        "'auto' (an existing cluster) or 'local' (a private one); default: RAY_ADDRESS, else the "
+                        "latest cluster started on this machine, else a private local Ray for the run")
+
+
+def import_ray():
+    """``ray``, or an :class:`InputError` naming the extra."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--backend ray needs Ray: install uav-pursuit[ray] (pip install 'uav-pursuit[ray]')") from None
+    return ray
+
+
+def check_address(address: str | None) -> None:
+    """Fail fast on a concrete ``HOST:PORT`` (or ``ray://HOST:PORT``) nobody listens on."""
+    if address is None or address in ("auto", "local"):
+        return
+    text = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--address {address!r}: expected HOST:PORT (e.g. 10.0.0.1:6379), ray://HOST:PORT, "
+                         "'auto' or 'local'")
+    try:
+        with socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as exc:
+        raise InputError(f"cannot reach a Ray cluster at {address}: {exc.strerror or exc} (is `ray start --head` "
+                         "running there, and the port open?)") from None
+
+
+class RayBackend:
+    """A connection to Ray for :meth:`map` (use :func:`ray_backend`)."""
+
+    name = "ray"
+
+    def __init__(self, ray, owned: bool):
+        self.ray = ray
+        self.owned = owned  # this object started or connected Ray, so it shuts it down
+
+    def cpus(self) -> int:
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
+
+    def map(self, fn: Callable[[Any], Any], tasks: Sequence[Any], desc: str = "tasks", unit: str = "task",
+            weights: Sequence[float] | None = None, progress: bool = True) -> list[Any]:
+        """``[fn(t) for t in tasks]``, each as a Ray task on one CPU, in task order.
+
+        ``fn`` must be a module-level function (Ray sends it by reference). ``progress``: on a
+        terminal a tqdm bar advancing by ``weights[k]`` (default 1) as task ``k`` ends;
+        otherwise one summary line on stderr. An exception in a task is re-raised here
+        (the other tasks are cancelled)."""
+        ray = self.ray
+        tasks = list(tasks)
+        w = [1.0] * len(tasks) if weights is None else [float(x) for x in weights]
+        remote = ray.remote(num_cpus=1, max_retries=0)(_run_task)
+        refs = [remote.remote(fn, t) for t in tasks]
+        index = {r.hex(): k for k, r in enumerate(refs)}
+        tty = progress and sys.stderr.isatty()
+        bar = None
+        if tty:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=sum(w), desc=desc, unit=unit)
+        t0 = time.perf_counter()
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                for r in done:
+                    ray.get(r)  # raise a task's error now
+                    if bar is not None:
+                        bar.update(w[index[r.hex()]])
+            out = ray.get(refs)
+        except ray.exceptions.RayTaskError as exc:
+            _cancel(ray, pending)
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, UAVPursuitError | OSError):  # bad input met on a worker: the one-line error
+                raise cause from None
+            raise
+        except BaseException:
+            _cancel(ray, pending)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+        if progress and not tty:
+            print(f"{desc}: {sum(w):g} {unit}s in {len(tasks)} Ray tasks in {time.perf_counter() - t0:.1f} s",
+                  file=sys.stderr)
+        return out
+
+
+def _cancel(ray, refs) -> None:
+    for r in refs:
+        try:
+            ray.cancel(r, force=True)
+        except Exception:  # noqa: BLE001 - best effort while unwinding
+            pass
+
+
+def _one_thread() -> None:
+    """One numba (and, if loaded, PyTorch) thread in this worker."""
+    import numba
+
+    if numba.get_num_threads() > 1:
+        numba.set_num_threads(1)
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() > 1:
+        torch.set_num_threads(1)
+
+
+def _run_task(fn, task):
+    _one_thread()
+    out = fn(task)
+    _one_thread()  # fn may have imported torch
+    return out
+
+
+@contextmanager
+def ray_backend(address: str | None = None, num_cpus: int | None = None) -> Iterator[RayBackend]:
+    """Ray for the ``with`` block. Reuses a connection this process already has; otherwise
+    connects (or starts a local Ray, see the module docstring) and shuts it down at the end,
+    also after Ctrl-C. ``num_cpus`` applies only when a local Ray is started."""
+    ray = import_ray()
+    check_address(address)
+    owned = not ray.is_initialized()
+    if owned:
+        import logging
+
+        kw: dict[str, Any] = {"runtime_env": {"env_vars": dict(WORKER_ENV)}, "logging_level": logging.WARNING,
+                              "log_to_driver": True}
+        if address == "local":
+            kw.update(include_dashboard=False, num_cpus=num_cpus)
+        try:
+            ray.init(address=address, **kw)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise InputError(f"cannot connect to Ray at {address or 'the default address'}: {exc}") from None
+    try:
+        yield RayBackend(ray, owned)
+    finally:
+        if owned:
+            ray.shutdown()
+
+
+@contextmanager
+def backend_session(backend: str = "local", address: str | None = None) -> Iterator[RayBackend | None]:
+    """``None`` for ``local`` (the caller's own local path), else a :class:`RayBackend`.
+    Raises :class:`InputError` for an unknown backend or ``address`` without Ray."""
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if backend == "local":
+        if address is not None:
+            raise InputError("--address needs --backend ray")
+        yield None
+        return
+    with ray_backend(address) as be:
+        yield be
+
+
+def chunks(seeds: Sequence[int], parts: int) -> list[list[int]]:
+    """``seeds`` split into at most ``parts`` contiguous, nearly equal chunks of at least
+    :data:`MIN_CHUNK` seeds (one chunk if there are fewer), in order."""
+    seeds = list(seeds)
+    parts = max(1, min(int(parts), len(seeds) // MIN_CHUNK or 1))
+    size = math.ceil(len(seeds) / parts)
+    return [seeds[i:i + size] for i in range(0, len(seeds), size)]
+
+
+def parts_per_job(backend: RayBackend, jobs: int) -> int:
+    """How many chunks to cut each of ``jobs`` batch-independent jobs into."""
+    return max(1, math.ceil(TASKS_PER_CPU * backend.cpus() / max(1, jobs)))
+
+
+def merge_results(parts: list) -> Any:
+    """One :class:`~uav_pursuit_env.rollout.RolloutResult` from the results of consecutive
+    chunks of a suite: per-episode arrays concatenated in order, the trajectories (if
+    recorded) of the first chunk, the decision time averaged over episodes."""
+    import numpy as np
+
+    from .rollout import RolloutResult
+
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    n = np.array([len(p.seeds) for p in parts], dtype=float)
+    cat = {f: np.concatenate([getattr(p, f) for p in parts])
+           for f in ("tracking_cost", "rms_distance", "min_separation", "collisions", "returns")}
+    return RolloutResult(
+        **cat,
+        decision_time=float(np.dot(n, [p.decision_time for p in parts]) / n.sum()),
+        seeds=[s for p in parts for s in p.seeds],
+        episode_cost=None if first.episode_cost is None else np.concatenate([p.episode_cost for p in parts]),
+        uav_pos=first.uav_pos, uav_vel=first.uav_vel, target_pos=first.target_pos,
+    )
