@@ -25,6 +25,7 @@ nav:
   - Training and comparison: training.md
   - Benchmarks: benchmarks.md
   - Integrations: integrations.md
+  - Running on a cluster: cluster.md
 markdown_extensions:
   - admonition
   - attr_list

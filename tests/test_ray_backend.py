@@ -226,3 +226,25 @@ def test_ctrl_c_in_map_cancels_the_pending_tasks(cluster, monkeypatch):
     with bk.backend_session("ray") as be, pytest.raises(KeyboardInterrupt):
         be.map(math.factorial, [3, 4, 5], progress=False)
     assert cancelled == [True, True, True]
+
+
+class AuthenticationError(Exception):
+    """Named as Ray's (ray.exceptions.AuthenticationError), which the backend looks for."""
+
+
+def test_a_rejected_token_is_explained(monkeypatch):
+    fake = _FakeRay()
+
+    def init(address=None, **kw):
+        try:
+            raise AuthenticationError("InvalidAuthToken: Authentication token is missing or incorrect")
+        except AuthenticationError as exc:
+            raise ConnectionError(f"Failed to connect to Ray cluster at {address}") from exc
+
+    fake.init = init
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setattr(bk, "check_address", lambda address: None)
+    with pytest.raises(InputError, match=r"at 10.0.0.1:6379: .*RAY_AUTH_MODE=token"), \
+            bk.backend_session("ray", "10.0.0.1:6379"):
+        pass
+    assert fake.calls == []  # nothing to shut down

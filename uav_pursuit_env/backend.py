@@ -10,7 +10,8 @@ environment variable ``RAY_ADDRESS``, else to the latest cluster started on this
 (``ray start``), else starts a private local one for the run (shut down at its end);
 ``auto`` connects to an existing cluster or fails; ``local`` always starts a private one;
 ``HOST:PORT`` (``ray start --head``'s GCS port, 6379 by default) or ``ray://HOST:PORT``
-connects to that cluster. A concrete address is first checked with a plain TCP connection
+connects to that cluster (with Ray's token authentication on, set ``RAY_AUTH_MODE=token``
+and give the cluster's token, docs/cluster.md). A concrete address is first checked with a plain TCP connection
 (5 s timeout), because :func:`ray.init` retries an unreachable address for minutes; an
 unreachable one is an ``InputError`` raised before anything is written.
 
@@ -186,6 +187,12 @@ def _run_task(fn, task):
     return out
 
 
+def _chain(exc: BaseException | None):
+    while exc is not None:
+        yield exc
+        exc = exc.__cause__ or exc.__context__
+
+
 @contextmanager
 def ray_backend(address: str | None = None, num_cpus: int | None = None) -> Iterator[RayBackend]:
     """Ray for the ``with`` block. Reuses a connection this process already has; otherwise
@@ -204,7 +211,11 @@ def ray_backend(address: str | None = None, num_cpus: int | None = None) -> Iter
         try:
             ray.init(address=address, **kw)
         except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise InputError(f"cannot connect to Ray at {address or 'the default address'}: {exc}") from None
+            hint = ""
+            if any(type(e).__name__ == "AuthenticationError" for e in _chain(exc)):
+                hint = (" (the cluster uses token authentication: set RAY_AUTH_MODE=token here, with the cluster's "
+                        "token in ~/.ray/auth_token or RAY_AUTH_TOKEN)")
+            raise InputError(f"cannot connect to Ray at {address or 'the default address'}: {exc}{hint}") from None
     try:
         yield RayBackend(ray, owned)
     finally:
