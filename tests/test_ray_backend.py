@@ -121,6 +121,16 @@ def test_tracker_episodes_do_not_depend_on_their_chunk():
         assert np.array_equal(getattr(whole, f), getattr(parts, f)), f
 
 
+def test_bench_ray_runs_in_process(cluster, tmp_path):
+    """A tiny budget of `bench ray` (its numbers on so few steps are not figures)."""
+    out = tmp_path / "bench_ray.json"
+    assert main(["bench", "ray", "--episodes", "8", "--repeats", "1", "--max-cycles", "5", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert set(res["episodes_per_s"]) == {"local_serial", "local_pool", "ray"} and res["identical_results"]
+    assert res["workload"]["episodes_per_repeat"] == 16 and res["ray_cpus"] == 2
+    assert all(v > 0 for v in res["speedup_same_run"].values())
+
+
 # ------------------------------------------------------------------------------ the backend
 def test_map_keeps_task_order_and_reraises_input_errors(cluster):
     import math
