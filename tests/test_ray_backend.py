@@ -186,7 +186,7 @@ def test_missing_ray_names_the_extra(monkeypatch, tmp_path, capsys):
     assert "install uav-pursuit[ray]" in capsys.readouterr().err and not out.exists()
 
 
-def test_worker_refuses_a_model_that_differs_from_the_drivers(tmp_path):
+def test_worker_refuses_a_model_that_differs_from_the_drivers(tmp_path, monkeypatch):
     import shutil
 
     from training.compare import _worker_policy, model_digests
@@ -195,11 +195,18 @@ def test_worker_refuses_a_model_that_differs_from_the_drivers(tmp_path):
     run = tmp_path / "run"
     shutil.copytree(PRETRAINED / "ppo_2uav_worst_case", run)
     digests = model_digests(run)
-    assert set(digests) == {str(run / f) for f in ("model.zip", "vecnormalize.pkl", "config.yaml")}
+    assert set(digests) == {"model.zip", "vecnormalize.pkl", "config.yaml"}
     assert _worker_policy(str(run / "model.zip"), "r", True, model_digests(run / "model.zip")).name == "r"
     (run / "config.yaml").write_text((run / "config.yaml").read_text() + "\n# edited\n")
     with pytest.raises(InputError, match="differs from the driver's copy.*config.yaml"):
         _worker_policy(str(run / "model.zip"), "r", True, digests)
+    # a shipped model travels by name (each node verifies its own copy), a run by absolute path
+    from training.compare import model_source
+    from training.policy import LearnedPolicy
+
+    assert model_source(LearnedPolicy("ppo_2uav_worst_case")) == "ppo_2uav_worst_case"
+    monkeypatch.chdir(tmp_path)
+    assert model_source(LearnedPolicy("run")) == str(run.resolve() / "model.zip")
 
 
 class _FakeRay:

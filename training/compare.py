@@ -270,13 +270,26 @@ def compare_suite(
 
 
 def model_digests(path: str | Path) -> dict[str, str]:
-    """``file -> sha256`` of what loading the model at ``path`` reads (the model, its
+    """``file name -> sha256`` of what loading the model at ``path`` reads (the model, its
     ``vecnormalize*.pkl`` and ``config.yaml``), found as :class:`.policy.LearnedPolicy` finds them."""
     from .policy import resolve_model_path, sha256
 
     model, vn, folder = resolve_model_path(path)
     files = [model, vn, folder / "config.yaml"]
-    return {str(f): sha256(f) for f in files if f is not None and f.is_file()}
+    return {f.name: sha256(f) for f in files if f is not None and f.is_file()}
+
+
+def model_source(lp) -> str:
+    """Where a Ray worker finds the model of ``lp``: a shipped model by its name (each node's
+    own ``training/pretrained/``, verified there against the manifest), else the absolute path
+    (workers need not share the driver's working folder)."""
+    from .policy import _inside_pretrained
+
+    path = Path(lp.path).resolve()
+    shipped = _inside_pretrained(path)
+    if shipped is not None and path == (shipped / "model.zip").resolve():
+        return shipped.name
+    return str(path)
 
 
 _WORKER_POLICIES: dict[tuple, Any] = {}
@@ -337,7 +350,8 @@ def _compare_on_ray(backend, cfg, entries, seeds, r_th, tracker_kw, gif, progres
             spec = (float(e.alpha), float(r_th), dict(tracker_kw))
         else:
             split = [list(seeds)]
-            spec = (str(e.policy.path), e.name, e.policy.shield is not None, model_digests(e.policy.path))
+            path = model_source(e.policy)
+            spec = (path, e.name, e.policy.shield is not None, model_digests(path))
         for i, c in enumerate(split):
             tasks.append((e.kind, cfg.to_dict(), spec, c, gif and i == 0))
             owner.append(k)

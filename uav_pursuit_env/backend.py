@@ -11,16 +11,16 @@ environment variable ``RAY_ADDRESS``, else to the latest cluster started on this
 ``auto`` connects to an existing cluster or fails; ``local`` always starts a private one;
 ``HOST:PORT`` (``ray start --head``'s GCS port, 6379 by default) or ``ray://HOST:PORT``
 connects to that cluster (with Ray's token authentication on, set ``RAY_AUTH_MODE=token``
-and give the cluster's token, docs/cluster.md). A concrete address is first checked with a plain TCP connection
-(5 s timeout), because :func:`ray.init` retries an unreachable address for minutes; an
-unreachable one is an ``InputError`` raised before anything is written.
+and give the cluster's token, docs/cluster.md). A concrete address is first checked with a
+plain TCP connection (5 s timeout), because :func:`ray.init` retries an unreachable address
+for minutes; an unreachable one is an ``InputError`` raised before anything is written.
 
 Same numbers as the local backend
     A task is a batch of seeded episodes, run by the same :func:`~uav_pursuit_env.rollout.rollout`
     the local backend calls; results come back in task order. An episode's result does not
     depend on the other episodes of its batch for the env (:mod:`uav_pursuit_env.rollout`)
     and for the tracker with the exact solver and exact line search (per-UAV numba code), so
-    their seeds are split into chunks (:func:`chunks`). Two policies are *not* batch
+    their seeds are split into chunks (:func:`chunks`). Two kinds of policy are *not* batch
     independent, and run as one task holding exactly the batch the local backend runs: the
     tracker's sampling variants (one generator drawn by the whole batch) and learned
     policies (PyTorch's matrix products round differently for different batch sizes; the
