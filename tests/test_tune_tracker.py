@@ -180,6 +180,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.xdist_group("ray")  # one Ray per `-n 2` run: the Ray tests share a worker
 def test_the_ray_backend_gives_the_local_trials(local_ray, study, tmp_path):
     out = tmp_path / "ray"
     assert _run(out, "--seed", "3", "--backend", "ray", "--n-jobs", "2") == 0
