@@ -1,4 +1,4 @@
-"""``uav-pursuit train`` and ``uav-pursuit compare`` (heavy imports happen inside)."""
+"""``uav-pursuit train``, ``compare`` and ``tune`` (heavy imports happen inside)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,13 @@ def _compare(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def _tune(args: argparse.Namespace, argv: list[str]) -> int:
+    from .tune import run
+
+    run(args, command=command_line("uav-pursuit", argv))
+    return 0
+
+
 def add_subcommands(sub) -> None:
     from .compare import EPILOG as COMPARE_EPILOG
     from .compare import add_compare_args
@@ -38,3 +45,13 @@ def add_subcommands(sub) -> None:
                        epilog=COMPARE_EPILOG)
     add_compare_args(p)
     p.set_defaults(func=_compare)
+
+    from .tune import EPILOG as TUNE_EPILOG
+    from .tune import add_tune_args
+
+    p = sub.add_parser("tune", help="tune SB3 hyperparameters with Ray Tune (Optuna search, ASHA stopping)",
+                       description="Ray Tune over SB3 trainings (hyperparameters x seeds): Optuna suggests, ASHA "
+                                   "stops poor trials early, every trial is a train run folder; the best is exported.",
+                       epilog=TUNE_EPILOG)
+    add_tune_args(p)
+    p.set_defaults(func=_tune)

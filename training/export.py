@@ -30,8 +30,11 @@ from .runs import read_run_config
 
 
 def export(run_dir: Path, name: str, note: str = "", shield: str | None = None,
-           shield_options: dict | None = None) -> Path:
+           shield_options: dict | None = None, root: Path | None = None) -> Path:
+    """Copy ``run_dir``'s final model to ``root/name`` (default root :data:`PRETRAINED`) and
+    update ``root/SHA256SUMS``; return the model's folder."""
     run_dir = Path(run_dir)
+    root = PRETRAINED if root is None else Path(root)
     if not (run_dir / "model.zip").exists():
         raise InputError(f"{run_dir} has no final model.zip (unfinished run?)")
     cfg = read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed", "command"))
@@ -52,7 +55,7 @@ def export(run_dir: Path, name: str, note: str = "", shield: str | None = None,
         sh = make_shield(shield, env_config_from_mapping(cfg["env"], "env section"), shield_options or {})
         added = {"shield": shield, "shield_options": _plain(dict(sh.options)), "shield_penalty": 0.0,
                  "lagrangian": None}
-    dest = PRETRAINED / name
+    dest = root / name
     if dest.resolve() == run_dir.resolve():
         raise InputError(f"cannot export {run_dir} onto itself")
     dest.mkdir(parents=True, exist_ok=True)
@@ -98,7 +101,7 @@ def export(run_dir: Path, name: str, note: str = "", shield: str | None = None,
     if note:
         lines += ["", note]
     (dest / "TRAINING.md").write_text("\n".join(lines) + "\n")
-    write_manifest([name])
+    write_manifest([name], root=root)
     return dest
 
 

@@ -862,8 +862,9 @@ class SegmentLog:
 
 
 def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None = None,
-          log: SegmentLog | None = None) -> Segment:
-    """Train up to the plan's ``n_timesteps``, checkpointing; Ctrl-C stops after a checkpoint."""
+          log: SegmentLog | None = None, callbacks: tuple = ()) -> Segment:
+    """Train up to the plan's ``n_timesteps``, checkpointing; Ctrl-C stops after a checkpoint.
+    ``callbacks``: further SB3 callbacks, run after this module's own (``tune`` reports with one)."""
     from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
     guard = guard or _Interrupts()
@@ -895,7 +896,7 @@ def learn(model, plan: RunPlan, progress: bool = True, guard: _Interrupts | None
         try:
             model.learn(
                 total_timesteps=target - start,
-                callback=[metrics_cb, safety_cb, ckpt_cb],
+                callback=[metrics_cb, safety_cb, ckpt_cb, *callbacks],
                 progress_bar=progress,
                 reset_num_timesteps=not plan.resume,
                 tb_log_name=hp["algo"],
@@ -960,8 +961,9 @@ def _finished(model, plan: RunPlan) -> bool:
     ).is_file()
 
 
-def run(args: argparse.Namespace, command: str) -> Path:
-    """Train (or resume) and return the run folder; ``command`` is recorded with the run."""
+def run(args: argparse.Namespace, command: str, callbacks: tuple = ()) -> Path:
+    """Train (or resume) and return the run folder; ``command`` is recorded with the run.
+    ``callbacks``: further SB3 callbacks for :func:`learn`."""
     import torch
 
     torch.set_num_threads(max(1, int(args.threads)))
@@ -992,7 +994,7 @@ def run(args: argparse.Namespace, command: str) -> Path:
                 for p, _ in plan.skipped:  # out of the way of later resumes; kept for inspection
                     os.replace(p, p.with_name(p.name + ".corrupt"))
                 write_config(plan)
-            seg = learn(model, plan, progress=not args.no_progress, guard=guard)
+            seg = learn(model, plan, progress=not args.no_progress, guard=guard, callbacks=tuple(callbacks))
             with guard.saving():
                 record(model, plan, seg)
     except BaseException:

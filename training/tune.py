@@ -1,0 +1,781 @@
+"""Tune SB3 hyperparameters with Ray Tune: an Optuna searcher, an ASHA scheduler, every
+trial a normal run folder, the best trial exported like a shipped model.
+
+Usage (``uav-pursuit tune``)::
+
+    uav-pursuit tune --hyperparams ppo_2uav --num-samples 16 --seeds 0,1 --max-timesteps 2e6 \\
+        --out runs/tune_ppo_2uav --export models/tuned
+    uav-pursuit tune --space my_space.json --address auto ...   # an existing Ray cluster
+
+**Search space.** :data:`DEFAULT_SPACES` per algorithm, or ``--space FILE``: a JSON object
+``{"<key>": {"type": ..., ...}}`` with types ``loguniform``/``uniform`` (``low``, ``high``:
+floats), ``int``/``logint`` (``low``, ``high``: whole numbers, both included) and
+``choice`` (``values``: a non-empty list). The keys are hyperparameters of the algorithm
+(:data:`KEY_RANGES`: ``learning_rate``, ``n_steps``, ``batch_size``, ``gamma``,
+``ent_coef``, ...) and three network keys: ``net_width`` (units per hidden layer),
+``net_depth`` (hidden layers) and ``activation_fn`` (a name in
+:data:`training.hyperparams.ACTIVATIONS`). An unknown key or type, a missing or unknown
+field, or a range outside the key's valid values is a :class:`ConfigError` before Ray is
+started or anything is written. Keys not in the space keep the base hyperparameters: the
+algorithm's defaults < ``--hyperparams`` (as in ``train``).
+
+**Trials.** Optuna (TPE, seeded by ``--search-seed``) suggests ``--num-samples``
+configurations; each is trained once per seed of ``--seeds`` (Ray Tune's ``Repeater``;
+Optuna sees the mean over the seeds), so there are ``num_samples * len(seeds)`` trials. A
+trial is a plain ``train`` run, through :func:`training.train.run`: its hyperparameters go
+to ``OUT/hyperparams/<trial_id>.yaml``, its run folder is ``OUT/trials/<trial_id>`` (the
+layout of :mod:`training.runs`, with ``config.yaml`` recording the equivalent ``uav-pursuit
+train`` command, which retrains it). It reports to Tune every ``--report-every``
+agent-steps (between rollouts, after the update) and once at the end, after
+``model.zip`` is written. ASHA (``time_attr`` = agent-steps, ``max_t`` =
+``--max-timesteps``, ``--grace-period`` agent-steps, ``--reduction-factor``) stops the
+poor trials early; a stopped trial's folder has its config and logs but no ``model.zip``.
+Each trial asks for ``--cpus-per-trial`` CPUs and uses that many torch and numba threads.
+
+**Metric** (``--metric``):
+
+* ``eval_cost`` (default, minimised): the mean tracking cost (m²·s, the paper's
+  J = ∫ Σ_i ||p_i - p_T||² dt) of the deterministic policy over ``--eval-episodes``
+  held-out episodes, seeded ``--eval-seed-start``, ``+1``, ... (default 90000: disjoint
+  from the training streams and from every bundled suite, so a later ``compare`` on a
+  suite is a fresh test), on the trained env config with the env of ``--eval-suite``
+  (default ``random_<N>uav``) on top. The same seeds at every report and for every trial.
+  The minimum separation and the collisions of those episodes are reported beside it
+  (``eval_min_separation``, ``eval_collisions``: mean per episode) and in ``trials.csv``;
+* ``train_cost`` (minimised): the mean tracking cost of the last 100 training episodes
+  (what TensorBoard shows as ``env/tracking_cost``; no extra rollouts, but noisier and
+  from the stochastic policy);
+* ``ep_rew_mean`` (maximised): SB3's mean return of the last 100 training episodes (per
+  UAV, unnormalised).
+
+**Results**, in ``OUT`` (new or empty): ``tune_config.json`` (the resolved settings, space
+and base hyperparameters, written before the trials start), ``trials.csv`` (one row per
+trial: id, status ``finished``/``stopped``/``error``, seed, the sampled hyperparameters, the
+agent-steps reached, the last reported metrics and the run folder), ``best.json`` (the
+best finished trial and, per configuration, the mean over its seeds) and Ray's own
+records in ``OUT/ray`` (each trial's stdout and stderr too). A trial ASHA stopped is
+``stopped`` (its ``train_info.json`` segment says so). Ctrl-C ends the Tune run the way Ray
+Tune does (running trials are stopped), writes ``trials.csv`` (trials without a final model
+are ``interrupted``), exports nothing and exits with status 130. ``--export DIR`` copies the best finished trial with
+:func:`training.export.export` to ``DIR/<--export-name>`` and updates ``DIR/SHA256SUMS``
+(``sha256sum -c`` format, as ``training/pretrained/``): ``uav-pursuit compare --models
+DIR/<name>`` loads it. Give ``--export training/pretrained`` to ship it.
+
+**Ray.** Without ``--address`` a local Ray is started (``--num-cpus``, default all cores;
+no dashboard) and shut down at the end; a Ray already initialised in this process is used
+as it is. With ``--address`` (``auto`` or ``host:port``) the trials run on that cluster:
+every node needs this package installed and ``OUT`` on a shared filesystem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import signal
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from uav_pursuit_env.cli_args import (
+    add_env_args,
+    check_out_dir,
+    command_line,
+    out_dir,
+    positive_int,
+    read_json_object,
+    seed_int,
+    step_count,
+)
+from uav_pursuit_env.errors import ConfigError, InputError
+
+from . import hyperparams as H
+from .algos import ALGOS
+
+#: ``--metric`` name -> (mode, what it is).
+METRICS: dict[str, tuple[str, str]] = {
+    "eval_cost": ("min", "mean tracking cost (m^2 s) on the held-out evaluation episodes"),
+    "train_cost": ("min", "mean tracking cost (m^2 s) of the last 100 training episodes"),
+    "ep_rew_mean": ("max", "SB3's mean return of the last 100 training episodes"),
+}
+
+#: Space types and their fields.
+SPACE_TYPES: dict[str, tuple[str, ...]] = {
+    "loguniform": ("low", "high"),
+    "uniform": ("low", "high"),
+    "int": ("low", "high"),
+    "logint": ("low", "high"),
+    "choice": ("values",),
+}
+
+_INF = math.inf
+#: Searchable keys per algorithm -> (kind, lowest, highest, lowest included, highest included);
+#: kind ``int``, ``float`` or ``name``.
+_COMMON = {
+    "learning_rate": ("float", 0.0, 1.0, False, True),
+    "batch_size": ("int", 2, 1 << 20, True, True),
+    "gamma": ("float", 0.0, 1.0, False, True),
+    "net_width": ("int", 1, 4096, True, True),
+    "net_depth": ("int", 1, 16, True, True),
+    "activation_fn": ("name", None, None, True, True),
+}
+KEY_RANGES: dict[str, dict[str, tuple]] = {
+    "ppo": {
+        **_COMMON,
+        "n_steps": ("int", 2, 1 << 20, True, True),
+        "n_epochs": ("int", 1, 1000, True, True),
+        "gae_lambda": ("float", 0.0, 1.0, True, True),
+        "clip_range": ("float", 0.0, _INF, False, False),
+        "ent_coef": ("float", 0.0, _INF, True, False),
+        "vf_coef": ("float", 0.0, _INF, True, False),
+        "max_grad_norm": ("float", 0.0, _INF, False, False),
+    },
+    "sac": {
+        **_COMMON,
+        "buffer_size": ("int", 1, 1 << 31, True, True),
+        "learning_starts": ("int", 0, 1 << 31, True, True),
+        "tau": ("float", 0.0, 1.0, False, True),
+        "train_freq": ("int", 1, 1 << 20, True, True),
+        "gradient_steps": ("int", 1, 1 << 20, True, True),
+    },
+}
+
+#: The built-in search spaces.
+DEFAULT_SPACES: dict[str, dict[str, dict[str, Any]]] = {
+    "ppo": {
+        "learning_rate": {"type": "loguniform", "low": 3e-5, "high": 3e-3},
+        "n_steps": {"type": "choice", "values": [64, 128, 256]},
+        "batch_size": {"type": "choice", "values": [256, 512, 1024]},
+        "n_epochs": {"type": "int", "low": 3, "high": 10},
+        "gamma": {"type": "uniform", "low": 0.95, "high": 0.995},
+        "gae_lambda": {"type": "uniform", "low": 0.9, "high": 0.99},
+        "clip_range": {"type": "uniform", "low": 0.1, "high": 0.3},
+        "ent_coef": {"type": "loguniform", "low": 1e-8, "high": 1e-2},
+        "net_width": {"type": "choice", "values": [32, 64, 128]},
+        "net_depth": {"type": "int", "low": 1, "high": 3},
+    },
+    "sac": {
+        "learning_rate": {"type": "loguniform", "low": 3e-5, "high": 3e-3},
+        "batch_size": {"type": "choice", "values": [128, 256, 512]},
+        "gamma": {"type": "uniform", "low": 0.95, "high": 0.995},
+        "tau": {"type": "loguniform", "low": 1e-3, "high": 5e-2},
+        "net_width": {"type": "choice", "values": [64, 128, 256]},
+        "net_depth": {"type": "int", "low": 1, "high": 3},
+    },
+}
+
+NETWORK_KEYS = ("net_width", "net_depth", "activation_fn")
+EVAL_SEED_START = 90_000
+TRIAL_INDEX = "__trial_index__"  # ray.tune.search.repeater.TRIAL_INDEX
+
+EPILOG = (
+    "Each trial is a normal train run in OUT/trials/<trial_id>; results in OUT/trials.csv and OUT/best.json; "
+    "--export DIR writes the best finished trial to DIR/<name> with DIR/SHA256SUMS (compare --models DIR/<name>). "
+    "Bad space files, keys or ranges are reported before Ray starts, and nothing is written."
+)
+
+
+# ---------------------------------------------------------------------------------- space
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_value(algo: str, key: str, v: Any, where: str) -> None:
+    kind, lo, hi, lo_in, hi_in = KEY_RANGES[algo][key]
+    if kind == "name":
+        if not isinstance(v, str) or v.lower() not in H.ACTIVATIONS:
+            raise ConfigError(f"{where}: {v!r} is not an activation; one of {sorted(H.ACTIVATIONS)}")
+        return
+    if not _is_number(v) or (kind == "int" and v != int(v)):
+        raise ConfigError(f"{where}: {key} takes {'whole numbers' if kind == 'int' else 'finite numbers'}, got {v!r}")
+    if v < lo or v > hi or (v == lo and not lo_in) or (v == hi and not hi_in):
+        interval = f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+        raise ConfigError(f"{where}: {key} must lie in {interval}, got {v!r}")
+
+
+def validate_space(space: Any, algo: str, source: str = "the search space") -> dict[str, dict[str, Any]]:
+    """``space`` checked (keys, types, fields, ranges) and normalised; :class:`ConfigError`."""
+    if not isinstance(space, dict) or not space:
+        raise ConfigError(f"{source} must be a non-empty object of key -> distribution")
+    allowed = KEY_RANGES[algo]
+    unknown = sorted(set(space) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{source}: unknown {algo.upper()} key(s) {', '.join(unknown)}; "
+                          f"searchable: {', '.join(sorted(allowed))}")
+    out: dict[str, dict[str, Any]] = {}
+    for key, spec in space.items():
+        where = f"{source}: {key}"
+        if not isinstance(spec, dict) or "type" not in spec:
+            raise ConfigError(f"{where} must be an object with a 'type' ({', '.join(SPACE_TYPES)})")
+        typ = spec["type"]
+        if typ not in SPACE_TYPES:
+            raise ConfigError(f"{where}: unknown type {typ!r}; one of {', '.join(SPACE_TYPES)}")
+        fields = SPACE_TYPES[typ]
+        extra = sorted(set(spec) - {"type", *fields})
+        missing = [f for f in fields if f not in spec]
+        if extra or missing:
+            raise ConfigError(f"{where}: a {typ} takes {', '.join(fields)}"
+                              + (f"; unknown: {', '.join(extra)}" if extra else "")
+                              + (f"; missing: {', '.join(missing)}" if missing else ""))
+        kind = allowed[key][0]
+        if typ == "choice":
+            values = spec["values"]
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"{where}: values must be a non-empty list")
+            for v in values:
+                _check_value(algo, key, v, where)
+            if len({json.dumps(v) for v in values}) != len(values):
+                raise ConfigError(f"{where}: values must be distinct, got {values}")
+            out[key] = {"type": typ, "values": [v.lower() if isinstance(v, str) else v for v in values]}
+            continue
+        if kind == "name":
+            raise ConfigError(f"{where}: {key} is a name; use a choice")
+        lo, hi = spec["low"], spec["high"]
+        for v in (lo, hi):
+            _check_value(algo, key, v, where)
+        if typ in ("int", "logint") and kind != "int":
+            raise ConfigError(f"{where}: {key} is not a whole number; use uniform or loguniform")
+        if not lo < hi:
+            raise ConfigError(f"{where}: low must be < high, got low={lo!r}, high={hi!r}")
+        if typ.startswith("log") and lo <= 0:
+            raise ConfigError(f"{where}: a {typ} needs low > 0, got {lo!r}")
+        if typ in ("int", "logint"):
+            lo, hi = int(lo), int(hi)
+        elif kind == "int":
+            raise ConfigError(f"{where}: {key} takes whole numbers; use int or logint")
+        out[key] = {"type": typ, "low": lo, "high": hi}
+    return out
+
+
+def load_space(path: str | Path | None, algo: str) -> dict[str, dict[str, Any]]:
+    """The validated space of ``--space FILE``, or the algorithm's built-in one."""
+    if path is None:
+        return validate_space(DEFAULT_SPACES[algo], algo, f"the built-in {algo} space")
+    return validate_space(read_json_object(path, "space file"), algo, f"space file {path}")
+
+
+def space_extremes(space: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every value a key can reach at its bounds (or each choice), one key at a time, the
+    others at their first bound: the samples :func:`plan_tune` checks."""
+    first = {k: (s["values"][0] if s["type"] == "choice" else s["low"]) for k, s in space.items()}
+    out = [first]
+    for k, s in space.items():
+        for v in s["values"][1:] if s["type"] == "choice" else [s["high"]]:
+            out.append({**first, k: v})
+    return out
+
+
+def ray_space(space: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The Ray Tune search space (``OptunaSearch`` converts it)."""
+    from ray import tune
+
+    out = {}
+    for k, s in space.items():
+        t = s["type"]
+        if t == "choice":
+            out[k] = tune.choice(list(s["values"]))
+        elif t == "loguniform":
+            out[k] = tune.loguniform(s["low"], s["high"])
+        elif t == "uniform":
+            out[k] = tune.uniform(s["low"], s["high"])
+        elif t == "int":
+            out[k] = tune.randint(s["low"], s["high"] + 1)  # Ray's upper bound is exclusive
+        else:
+            out[k] = tune.lograndint(s["low"], s["high"] + 1)
+    return out
+
+
+def trial_hyperparams(base: dict[str, Any], sample: dict[str, Any]) -> dict[str, Any]:
+    """The base hyperparameters with a sample applied (network keys -> ``policy_kwargs``)."""
+    hp = json.loads(json.dumps(base))
+    pk = dict(hp.get("policy_kwargs") or {})
+    arch = pk.get("net_arch", [64, 64])
+    width = arch[0] if isinstance(arch, list) and arch else 64
+    depth = len(arch) if isinstance(arch, list) else 2
+    for k, v in sample.items():
+        if k == "net_width":
+            width = int(v)
+        elif k == "net_depth":
+            depth = int(v)
+        elif k == "activation_fn":
+            pk["activation_fn"] = str(v)
+        else:
+            hp[k] = int(v) if KEY_RANGES[hp["algo"]][k][0] == "int" else float(v)
+    if "net_width" in sample or "net_depth" in sample:
+        pk["net_arch"] = [width] * depth
+    hp["policy_kwargs"] = pk
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in hp.items()}
+
+
+# ---------------------------------------------------------------------------------- parser
+def _seed_list(text: str) -> list[int]:
+    parts = [p.strip() for p in str(text).split(",")]
+    if not parts or any(not p for p in parts):
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
+    seeds = [seed_int(p) for p in parts]
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct, got {text!r}")
+    return seeds
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def add_tune_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--algo", choices=list(ALGOS), default=None, help="algorithm (default: the file's, else ppo)")
+    p.add_argument("--hyperparams", default=None, metavar="NAME|YAML",
+                   help=f"base hyperparameters, as in train ({', '.join(H.bundled_names())} or a path)")
+    p.add_argument("--space", type=Path, default=None, metavar="FILE",
+                   help="search space JSON {key: {type, low, high | values}} (default: the built-in one)")
+    p.add_argument("--num-samples", type=positive_int, default=8,
+                   help="configurations Optuna suggests (trials = num-samples x seeds)")
+    p.add_argument("--seeds", type=_seed_list, default=[0], metavar="S1,S2,...",
+                   help="each configuration is trained once per seed")
+    p.add_argument("--max-timesteps", type=step_count(1), default=None, metavar="STEPS",
+                   help="agent-steps per trial, ASHA's max_t (default: the base hyperparameters' n_timesteps)")
+    p.add_argument("--report-every", type=step_count(1), default=None, metavar="STEPS",
+                   help="agent-steps between reports to Tune (default: max-timesteps / 10)")
+    p.add_argument("--grace-period", type=step_count(1), default=None, metavar="STEPS",
+                   help="ASHA: agent-steps before a trial can be stopped (default: 2 x report-every)")
+    p.add_argument("--reduction-factor", type=_positive_float, default=3.0, help="ASHA's reduction factor (> 1)")
+    p.add_argument("--metric", choices=list(METRICS), default="eval_cost",
+                   help="; ".join(f"{k} ({m}): {d}" for k, (m, d) in METRICS.items()))
+    p.add_argument("--eval-suite", default=None, metavar="NAME|JSON",
+                   help="eval_cost: the suite whose env the evaluation uses (default random_<N>uav)")
+    p.add_argument("--eval-episodes", type=positive_int, default=20, help="eval_cost: held-out episodes per report")
+    p.add_argument("--eval-seed-start", type=seed_int, default=EVAL_SEED_START,
+                   help="eval_cost: seed of the first evaluation episode")
+    p.add_argument("--search-seed", type=seed_int, default=0, help="seed of Optuna's sampler")
+    p.add_argument("--num-envs", type=positive_int, default=None,
+                   help="scenario copies per trial (default: the base hyperparameters')")
+    p.add_argument("--n-uavs", type=positive_int, default=None, help="team size (default: the env config's)")
+    p.add_argument("--evader", default=None, help="evader mode (default: the env config's)")
+    p.add_argument("--out", type=out_dir, required=True, help="results folder, new or empty")
+    p.add_argument("--address", default=None,
+                   help="an existing Ray cluster (auto or host:port; default: start a local Ray)")
+    p.add_argument("--num-cpus", type=positive_int, default=None,
+                   help="CPUs of the local Ray (default: all; not with --address)")
+    p.add_argument("--cpus-per-trial", type=positive_int, default=1,
+                   help="CPUs per trial; also its torch and numba threads")
+    p.add_argument("--export", type=out_dir, default=None, metavar="DIR",
+                   help="export the best finished trial to DIR/<export-name>, manifest DIR/SHA256SUMS")
+    p.add_argument("--export-name", default=None,
+                   help="folder name of the export (default: tuned_<algo>_<N>uav_<evader>)")
+    add_env_args(p)
+
+
+# ---------------------------------------------------------------------------------- plan
+def _train_flags(args: argparse.Namespace) -> list[str]:
+    """The ``train`` flags every trial shares (team, evader, scenario copies, env config)."""
+    flags = []
+    for flag, val in (("--n-uavs", args.n_uavs), ("--evader", args.evader), ("--num-envs", args.num_envs),
+                      ("--config", None if args.config is None else Path(args.config).resolve())):
+        if val is not None:
+            flags += [flag, str(val)]
+    for ov in args.overrides:
+        flags += ["--set", ov]
+    return flags
+
+
+def _train_argv(hp_file: Path, seed: int, run_dir: Path, threads: int, flags: list[str]) -> list[str]:
+    """The ``uav-pursuit train`` command line that trains one trial."""
+    return ["train", "--hyperparams", str(hp_file), "--seed", str(seed), "--out", str(run_dir),
+            "--threads", str(threads), "--no-progress", *flags]
+
+
+def _train_args(argv: list[str]) -> argparse.Namespace:
+    from .train import add_train_args
+
+    p = argparse.ArgumentParser(prog="uav-pursuit train", exit_on_error=False)
+    add_train_args(p)
+    try:
+        return p.parse_args(argv[1:])
+    except argparse.ArgumentError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _write_yaml(path: Path, data: dict[str, Any]) -> None:
+    import yaml
+
+    from .runs import atomic_write
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda p: p.write_text(yaml.safe_dump(data, sort_keys=False)))
+
+
+def plan_tune(args: argparse.Namespace, command: str) -> dict[str, Any]:
+    """Resolve and check everything (space, base hyperparameters, env, every bound of the
+    space through ``train``'s own planning, the evaluation, the export target); writes
+    nothing in ``--out`` or ``--export``. Returns the resolved tune config."""
+    from .compare import SUITES, load_suite
+    from .export import is_pretrained_name
+    from .train import build_model, plan_run
+
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"{out} is not a new or empty folder; give another --out")
+    file_data = H.load_yaml(args.hyperparams) if args.hyperparams else {}
+    base = H.resolve(args.algo, file_data)
+    algo = base["algo"]
+    space = load_space(args.space, algo)
+    max_t = int(args.max_timesteps or base["n_timesteps"])
+    base["n_timesteps"] = max_t
+    base["checkpoint_freq"] = 0  # trials are not resumed: one checkpoint, at the end
+    report_every = int(args.report_every or max(1, max_t // 10))
+    if report_every > max_t:
+        raise ConfigError(f"--report-every {report_every} exceeds --max-timesteps {max_t}")
+    grace = int(args.grace_period or min(max_t, 2 * report_every))
+    if grace > max_t:
+        raise ConfigError(f"--grace-period {grace} exceeds --max-timesteps {max_t}")
+    if args.reduction_factor <= 1:
+        raise ConfigError(f"--reduction-factor must be > 1, got {args.reduction_factor:g}")
+    if args.address is not None and args.num_cpus is not None:
+        raise ConfigError("--num-cpus sizes a local Ray; with --address the cluster decides")
+    if args.export is None and args.export_name is not None:
+        raise ConfigError("--export-name needs --export")
+    # every bound of the space through train's planning (unknown or malformed values fail here)
+    env_cfg = None
+    with tempfile.TemporaryDirectory(prefix="uav-tune-check-") as tmp:
+        for i, sample in enumerate(space_extremes(space)):
+            hp_file = Path(tmp) / f"check{i}.yaml"
+            _write_yaml(hp_file, trial_hyperparams(base, sample))
+            targs = _train_args(_train_argv(hp_file, args.seeds[0], out / "trials" / "check", 1, _train_flags(args)))
+            try:
+                plan = plan_run(targs, command="check")
+            except ConfigError as exc:
+                raise ConfigError(f"the space at {sample}: {exc}") from None
+            if i == 0:
+                env_cfg = plan.env
+                build_model(plan)  # SB3's own checks (batch sizes, spaces) at the first bound
+    n_uavs = env_cfg.n_uavs
+    suite_name = args.eval_suite or f"random_{n_uavs}uav"
+    if args.eval_suite is None and not (SUITES / f"{suite_name}.json").is_file():
+        raise ConfigError(f"no bundled suite {suite_name} for {n_uavs} UAVs; give --eval-suite")
+    suite = load_suite(suite_name)
+    from uav_pursuit_env.cli_args import env_config_from_mapping
+
+    eval_env = {**env_cfg.to_dict(), **suite["env"]}
+    eval_cfg = env_config_from_mapping(eval_env, f"the evaluation env (trained env + suite {suite['name']})")
+    if eval_cfg.n_uavs != n_uavs:
+        raise ConfigError(f"--eval-suite {suite['name']} has {eval_cfg.n_uavs} UAVs; the trials train {n_uavs}")
+    export = None
+    if args.export is not None:
+        name = args.export_name or f"tuned_{algo}_{n_uavs}uav_{env_cfg.evader}"
+        if not is_pretrained_name(name):
+            raise InputError(f"--export-name must be a plain folder name (letters, digits, _ . -), got {name!r}")
+        dest = Path(args.export) / name
+        check_out_dir(dest, "export folder")
+        if dest.exists() and any(dest.iterdir()):
+            raise InputError(f"export folder {dest} already holds files; give another --export or --export-name")
+        export = {"root": str(args.export), "name": name}
+    mode, what = METRICS[args.metric]
+    return {
+        "command": command,
+        "out": str(out),
+        "algo": algo,
+        "metric": args.metric,
+        "mode": mode,
+        "metric_description": what,
+        "num_samples": int(args.num_samples),
+        "seeds": list(args.seeds),
+        "trials": int(args.num_samples) * len(args.seeds),
+        "max_timesteps": max_t,
+        "report_every": report_every,
+        "asha": {"time_attr": "agent_steps", "max_t": max_t, "grace_period": grace,
+                 "reduction_factor": float(args.reduction_factor)},
+        "search": {"searcher": "optuna.TPESampler", "seed": int(args.search_seed)},
+        "space": space,
+        "base_hyperparams": base,
+        "env": env_cfg.to_dict(),
+        "evaluation": {"suite": suite["name"], "env": eval_cfg.to_dict(), "episodes": int(args.eval_episodes),
+                       "seeds": list(range(args.eval_seed_start, args.eval_seed_start + args.eval_episodes))},
+        "cpus_per_trial": int(args.cpus_per_trial),
+        "ray": {"address": args.address, "num_cpus": args.num_cpus},
+        "export": export,
+        "train_flags": _train_flags(args),
+    }
+
+
+# ---------------------------------------------------------------------------------- trial
+def _report_callback(setup: dict[str, Any]):
+    """The SB3 callback a trial reports with (built inside the Ray worker)."""
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from uav_pursuit_env.cli_args import env_config_from_mapping
+
+    eval_cfg = env_config_from_mapping(setup["evaluation"]["env"], "the evaluation env")
+    eval_seeds = list(setup["evaluation"]["seeds"])
+    n_uavs = int(setup["env"]["n_uavs"])
+    every = int(setup["report_every"])
+    metric = setup["metric"]
+
+    class TuneReport(BaseCallback):
+        """Reports to Tune between rollouts (after the update) every ``report_every``
+        agent-steps; :meth:`measure` gives the metrics of the model as it is."""
+
+        def __init__(self):
+            super().__init__()
+            from collections import deque
+
+            self.episodes: deque = deque(maxlen=100)
+            self.last = 0
+
+        def _on_training_start(self) -> None:
+            self.last = int(self.model.num_timesteps)
+
+        def _on_step(self) -> bool:
+            for i, info in enumerate(self.locals.get("infos", ())):
+                em = info.get("episode_metrics")
+                if em is not None and i % n_uavs == 0:
+                    self.episodes.append(float(em["tracking_cost"]))
+            return True
+
+        def _on_rollout_start(self) -> None:
+            steps = int(self.model.num_timesteps)
+            if steps - self.last >= every:
+                m = self.measure()
+                if math.isfinite(m[metric]):  # a training metric exists once an episode has ended
+                    from ray import tune
+
+                    tune.report(m)
+                    self.last = steps
+
+        def policy(self, obs):
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            obs = np.asarray(obs, dtype=np.float64)
+            flat = obs.reshape(-1, obs.shape[-1])
+            env = self.model.get_env()
+            if isinstance(env, VecNormalize):
+                flat = env.normalize_obs(flat)  # the running statistics, not updated here
+            act, _ = self.model.predict(flat.astype(np.float32), deterministic=True)
+            return np.asarray(act, dtype=np.float64).reshape(obs.shape[:-1] + (2,))
+
+        def measure(self) -> dict[str, float]:
+            from uav_pursuit_env.rollout import rollout
+
+            buf = self.model.ep_info_buffer or []
+            m = {
+                "agent_steps": int(self.model.num_timesteps),
+                "train_cost": float(np.mean(self.episodes)) if self.episodes else float("nan"),
+                "ep_rew_mean": float(np.mean([e["r"] for e in buf])) if buf else float("nan"),
+            }
+            res = rollout(eval_cfg, self.policy, eval_seeds)  # always: trials.csv shows it for every metric
+            m.update(eval_cost=float(np.mean(res.tracking_cost)),
+                     eval_min_separation=float(np.mean(res.min_separation)),
+                     eval_collisions=float(np.mean(res.collisions)))
+            return m
+
+    return TuneReport()
+
+
+def tune_trial(config: dict[str, Any], setup: dict[str, Any]) -> None:
+    """One trial, inside a Ray worker: a ``train`` run in ``OUT/trials/<trial_id>``."""
+    import numba
+    from ray import tune
+
+    from .train import run
+
+    threads = int(setup["cpus_per_trial"])
+    numba.set_num_threads(max(1, min(threads, int(numba.config.NUMBA_NUM_THREADS))))
+    trial_id = tune.get_context().get_trial_id()
+    seed = int(setup["seeds"][int(config.get(TRIAL_INDEX, 0))])
+    sample = {k: config[k] for k in setup["space"]}
+    out = Path(setup["out"])
+    hp_file = out / "hyperparams" / f"{trial_id}.yaml"
+    _write_yaml(hp_file, trial_hyperparams(setup["base_hyperparams"], sample))
+    run_dir = out / "trials" / trial_id
+    argv = _train_argv(hp_file, seed, run_dir, threads, setup["train_flags"])
+    args = _train_args(argv)
+    cb = _report_callback(setup)
+    run(args, command=command_line("uav-pursuit", argv), callbacks=(cb,))
+    tune.report({**cb.measure(), "finished": 1})  # after model.zip is written
+
+
+# ---------------------------------------------------------------------------------- run
+def _ray_init(resolved: dict[str, Any]) -> bool:
+    """Start (or join) Ray; ``True`` if this call started it (so it shuts it down)."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+    if resolved["ray"]["address"] is not None:
+        ray.init(address=resolved["ray"]["address"], **kw)
+    else:
+        ray.init(num_cpus=resolved["ray"]["num_cpus"], **kw)
+    return True
+
+
+def _status(result, interrupted: bool) -> str:
+    if result.error is not None:
+        return "error"
+    if (result.metrics or {}).get("finished"):
+        return "finished"
+    return "interrupted" if interrupted else "stopped"
+
+
+def _mark_stopped(run_dir: Path) -> None:
+    """A trial ASHA stopped: its segment in ``train_info.json`` (left ``running`` by the
+    stopped worker) becomes ``stopped``. Skipped where the folder is not visible (a remote node)."""
+    from .runs import write_json
+
+    path = run_dir / "train_info.json"
+    try:
+        info = json.loads(path.read_text())
+        seg = info["segments"][-1]
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return
+    if isinstance(seg, dict) and seg.get("status") == "running":
+        seg["status"] = "stopped"
+        seg["stopped_by"] = "ASHA (uav-pursuit tune)"
+        write_json(path, info)
+
+
+def collect(results, resolved: dict[str, Any], interrupted: bool = False) -> list[dict[str, Any]]:
+    """One row per trial (see ``trials.csv``); after Ctrl-C, unfinished trials are ``interrupted``."""
+    out = Path(resolved["out"])
+    keys = list(resolved["space"])
+    rows = []
+    for r in results:
+        m = r.metrics or {}
+        cfg = r.config or {}
+        trial_id = m.get("trial_id") or Path(r.path).name.split("_")[-1]
+        row = {"trial_id": trial_id, "status": _status(r, interrupted),
+               "config_index": None,
+               "seed": resolved["seeds"][int(cfg.get(TRIAL_INDEX, 0))]}
+        row.update({k: cfg.get(k) for k in keys})
+        for k in ("agent_steps", "eval_cost", "eval_min_separation", "eval_collisions", "train_cost", "ep_rew_mean"):
+            v = m.get(k)
+            row[k] = None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
+        row["metric"] = row.get(resolved["metric"])
+        row["run_dir"] = str(out / "trials" / trial_id)
+        row["error"] = "" if r.error is None else f"{type(r.error).__name__}: {str(r.error).splitlines()[0][:200]}"
+        rows.append(row)
+    for row in rows:
+        if row["status"] == "stopped":
+            _mark_stopped(Path(row["run_dir"]))
+    configs: dict[str, int] = {}
+    for row in sorted(rows, key=lambda x: x["trial_id"]):
+        sig = json.dumps({k: row[k] for k in keys}, sort_keys=True)
+        row["config_index"] = configs.setdefault(sig, len(configs))
+    return sorted(rows, key=lambda x: (x["config_index"], x["seed"]))
+
+
+def best_of(rows: list[dict[str, Any]], resolved: dict[str, Any]) -> dict[str, Any]:
+    """The best finished trial and the configurations ranked by their mean over seeds."""
+    sign = 1.0 if resolved["mode"] == "min" else -1.0
+    finished = [r for r in rows if r["status"] == "finished" and r["metric"] is not None]
+    if not finished:
+        raise InputError(f"no trial finished (see {Path(resolved['out']) / 'trials.csv'} and the errors there)")
+    best = min(finished, key=lambda r: sign * r["metric"])
+    by_cfg: dict[int, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_cfg.setdefault(r["config_index"], []).append(r)
+    configs = []
+    for idx, rs in by_cfg.items():
+        vals = [r["metric"] for r in rs if r["metric"] is not None]
+        configs.append({"config_index": idx, "hyperparams": {k: rs[0][k] for k in resolved["space"]},
+                        "trials": [r["trial_id"] for r in rs], "statuses": [r["status"] for r in rs],
+                        "mean_metric": sum(vals) / len(vals) if vals else None})
+    configs.sort(key=lambda c: (c["mean_metric"] is None, sign * (c["mean_metric"] or 0.0)))
+    return {"metric": resolved["metric"], "mode": resolved["mode"], "best_trial": best,
+            "configs_by_mean_over_seeds": configs}
+
+
+def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
+    """Plan (nothing written on bad input), tune, write the results, export the best."""
+    from .runs import write_json
+
+    resolved = plan_tune(args, command)
+    import optuna
+    import ray
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search import Repeater
+    from ray.tune.search.optuna import OptunaSearch
+
+    resolved["versions"] = {"ray": ray.__version__, "optuna": optuna.__version__}
+    out = Path(args.out).resolve()
+    resolved["out"] = str(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "tune_config.json", resolved)
+    started = _ray_init(resolved)
+    t0 = time.perf_counter()
+    main_thread = threading.current_thread() is threading.main_thread()
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, getattr(signal, "SIGUSR1", None)) if sig}
+
+    def interrupted_marker(signum, frame):  # pragma: no cover - only reached by a second Ctrl-C
+        raise KeyboardInterrupt
+
+    if main_thread:  # Ray Tune's Ctrl-C handler restores the handler it found: seeing this one means Ctrl-C
+        signal.signal(signal.SIGINT, interrupted_marker)
+    try:
+        search = OptunaSearch(metric=resolved["metric"], mode=resolved["mode"],
+                              sampler=optuna.samplers.TPESampler(seed=resolved["search"]["seed"]))
+        if len(resolved["seeds"]) > 1:
+            search = Repeater(search, repeat=len(resolved["seeds"]))
+        asha = resolved["asha"]
+        scheduler = ASHAScheduler(time_attr=asha["time_attr"], max_t=asha["max_t"], grace_period=asha["grace_period"],
+                                  reduction_factor=asha["reduction_factor"])
+        trainable = tune.with_resources(tune.with_parameters(tune_trial, setup=resolved),
+                                        {"cpu": resolved["cpus_per_trial"]})
+        tuner = tune.Tuner(
+            trainable,
+            param_space=ray_space(resolved["space"]),
+            tune_config=tune.TuneConfig(metric=resolved["metric"], mode=resolved["mode"], search_alg=search,
+                                        scheduler=scheduler, num_samples=resolved["trials"], reuse_actors=True),
+            run_config=tune.RunConfig(name="ray", storage_path=str(out), verbose=1, log_to_file=True,
+                                      failure_config=tune.FailureConfig(max_failures=0)),
+        )
+        results = tuner.fit()
+    finally:
+        interrupted = (main_thread and signal.getsignal(signal.SIGINT) is interrupted_marker
+                       and not int(os.getenv("TUNE_DISABLE_SIGINT_HANDLER", "0") or 0))
+        if main_thread:  # Ray Tune leaves its handlers installed
+            for sig, handler in saved.items():
+                signal.signal(sig, handler)
+        if started:
+            ray.shutdown()
+    wall = time.perf_counter() - t0
+    rows = collect(results, resolved, interrupted)
+    fields = ["trial_id", "config_index", "status", "seed", *resolved["space"], "agent_steps", "metric",
+              "eval_cost", "eval_min_separation", "eval_collisions", "train_cost", "ep_rew_mean", "run_dir", "error"]
+    with open(out / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("finished", "stopped", "interrupted", "error")}
+    print(f"tune: {len(rows)} trials in {wall:.1f} s ({', '.join(f'{n} {s}' for s, n in counts.items() if n)}); "
+          f"wrote {out / 'trials.csv'}")
+    if interrupted:
+        raise KeyboardInterrupt(f"Ray Tune stopped; the trials so far are in {out / 'trials.csv'} (no export)")
+    best = best_of(rows, resolved)
+    best["wall_time_s"] = round(wall, 1)
+    bt = best["best_trial"]
+    if resolved["export"] is not None:
+        from .export import export
+
+        ex = resolved["export"]
+        note = (f"Best of a `uav-pursuit tune` search ({resolved['trials']} trials, metric {resolved['metric']} = "
+                f"{bt['metric']:.6g}: {resolved['metric_description']}); trial {bt['trial_id']}, results in "
+                f"{out}.")
+        dest = export(Path(bt["run_dir"]), ex["name"], note=note, root=Path(ex["root"]))
+        best["export"] = str(dest)
+    write_json(out / "best.json", best)
+    print(f"best: trial {bt['trial_id']} (seed {bt['seed']}), {resolved['metric']} = {bt['metric']:.6g}; "
+          f"wrote {out / 'best.json'}" + (f"; exported to {best['export']}" if "export" in best else ""))
+    return best
+
