@@ -122,6 +122,7 @@ def test_every_trial_is_a_run_folder_and_a_csv_row(tuned):
             assert not (run / "model.zip").exists() and int(r["agent_steps"]) < 512
             assert info["segments"][-1]["status"] == "stopped"
         assert not (run / "train.lock").exists()
+        assert f"training {run}" in (out / "logs" / f"{r['trial_id']}.log").read_text()  # train's own lines
 
 
 def test_best_is_the_best_finished_trial(tuned):

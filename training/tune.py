@@ -53,7 +53,8 @@ and base hyperparameters, written before the trials start), ``trials.csv`` (one 
 trial: id, status ``finished``/``stopped``/``error``, seed, the sampled hyperparameters, the
 agent-steps reached, the last reported metrics and the run folder), ``best.json`` (the
 best finished trial and, per configuration, the mean over its seeds) and Ray's own
-records in ``OUT/ray`` (each trial's stdout and stderr too). A trial ASHA stopped is
+records in ``OUT/ray``; each trial's output (``train``'s lines and notes) goes to
+``OUT/logs/<trial_id>.log``. A trial ASHA stopped is
 ``stopped`` (its ``train_info.json`` segment says so). Ctrl-C ends the Tune run the way Ray
 Tune does (running trials are stopped), writes ``trials.csv`` (trials without a final model
 are ``interrupted``), exports nothing and exits with status 130. ``--export DIR`` copies the best finished trial with
@@ -70,6 +71,7 @@ every node needs this package installed and ``OUT`` on a shared filesystem.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -600,8 +602,12 @@ def tune_trial(config: dict[str, Any], setup: dict[str, Any]) -> None:
     argv = _train_argv(hp_file, seed, run_dir, threads, setup["train_flags"])
     args = _train_args(argv)
     cb = _report_callback(setup)
-    run(args, command=command_line("uav-pursuit", argv), callbacks=(cb,))
-    tune.report({**cb.measure(), "finished": 1})  # after model.zip is written
+    log = out / "logs" / f"{trial_id}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        run(args, command=command_line("uav-pursuit", argv), callbacks=(cb,))
+        m = cb.measure()
+    tune.report({**m, "finished": 1})  # after model.zip is written
 
 
 # ---------------------------------------------------------------------------------- run
@@ -737,7 +743,7 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
             param_space=ray_space(resolved["space"]),
             tune_config=tune.TuneConfig(metric=resolved["metric"], mode=resolved["mode"], search_alg=search,
                                         scheduler=scheduler, num_samples=resolved["trials"], reuse_actors=True),
-            run_config=tune.RunConfig(name="ray", storage_path=str(out), verbose=1, log_to_file=True,
+            run_config=tune.RunConfig(name="ray", storage_path=str(out), verbose=1,
                                       failure_config=tune.FailureConfig(max_failures=0)),
         )
         results = tuner.fit()
