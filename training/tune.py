@@ -34,8 +34,9 @@ Each trial asks for ``--cpus-per-trial`` CPUs and uses that many torch and numba
 
 **Metric** (``--metric``):
 
-* ``eval_cost`` (default, minimised): the mean tracking cost (m²·s, the paper's
-  J = ∫ Σ_i ||p_i - p_T||² dt) of the deterministic policy over ``--eval-episodes``
+* ``eval_cost`` (default, minimised): the mean tracking cost (∫|y − z|² dt per UAV, mean
+  over the UAVs, in m²·s: what ``compare`` tabulates in km²·s) of the deterministic policy
+  over ``--eval-episodes``
   held-out episodes, seeded ``--eval-seed-start``, ``+1``, ... (default 90000: disjoint
   from the training streams and from every bundled suite, so a later ``compare`` on a
   suite is a fresh test), on the trained env config with the env of ``--eval-suite``
