@@ -114,6 +114,7 @@ def test_every_trial_is_a_run_folder_and_a_csv_row(tuned):
         assert abs(hp["learning_rate"] - float(r["learning_rate"])) < 1e-12
         assert conf["env"]["max_cycles"] == 20
         info = json.loads((run / "train_info.json").read_text())
+        assert info["torch_threads"] == 1  # = --cpus-per-trial (default 1)
         assert float(r["eval_cost"]) > 0 and float(r["eval_min_separation"]) > 0
         if r["status"] == "finished":
             assert (run / "model.zip").is_file() and int(r["agent_steps"]) >= 512

@@ -77,6 +77,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import tempfile
 import threading
@@ -634,9 +635,10 @@ def _status(result, interrupted: bool) -> str:
     return "interrupted" if interrupted else "stopped"
 
 
-def _mark_stopped(run_dir: Path) -> None:
-    """A trial ASHA stopped: its segment in ``train_info.json`` (left ``running`` by the
-    stopped worker) becomes ``stopped``. Skipped where the folder is not visible (a remote node)."""
+def _mark_stopped(run_dir: Path, status: str) -> None:
+    """A trial ASHA stopped (or Ctrl-C interrupted): its segment in ``train_info.json``, left
+    ``running`` by the stopped worker, gets ``status``. Skipped where the folder is not
+    visible (a remote node)."""
     from .runs import write_json
 
     path = run_dir / "train_info.json"
@@ -646,8 +648,8 @@ def _mark_stopped(run_dir: Path) -> None:
     except (OSError, ValueError, KeyError, IndexError, TypeError):
         return
     if isinstance(seg, dict) and seg.get("status") == "running":
-        seg["status"] = "stopped"
-        seg["stopped_by"] = "ASHA (uav-pursuit tune)"
+        seg["status"] = status
+        seg["stopped_by"] = "ASHA (uav-pursuit tune)" if status == "stopped" else "Ctrl-C (uav-pursuit tune)"
         write_json(path, info)
 
 
@@ -659,7 +661,8 @@ def collect(results, resolved: dict[str, Any], interrupted: bool = False) -> lis
     for r in results:
         m = r.metrics or {}
         cfg = r.config or {}
-        trial_id = m.get("trial_id") or Path(r.path).name.split("_")[-1]
+        named = re.match(r"^tune_trial_([0-9a-f]+)_", Path(r.path).name)  # Ray's folder: tune_trial_<id>_<n>_...
+        trial_id = m.get("trial_id") or (named.group(1) if named else Path(r.path).name)
         row = {"trial_id": trial_id, "status": _status(r, interrupted),
                "config_index": None,
                "seed": resolved["seeds"][int(cfg.get(TRIAL_INDEX, 0))]}
@@ -672,8 +675,8 @@ def collect(results, resolved: dict[str, Any], interrupted: bool = False) -> lis
         row["error"] = "" if r.error is None else f"{type(r.error).__name__}: {str(r.error).splitlines()[0][:200]}"
         rows.append(row)
     for row in rows:
-        if row["status"] == "stopped":
-            _mark_stopped(Path(row["run_dir"]))
+        if row["status"] in ("stopped", "interrupted"):
+            _mark_stopped(Path(row["run_dir"]), row["status"])
     configs: dict[str, int] = {}
     for row in sorted(rows, key=lambda x: x["trial_id"]):
         sig = json.dumps({k: row[k] for k in keys}, sort_keys=True)
