@@ -30,6 +30,7 @@ BAD = {
     "nonneg_int": ["-1", "nan", "inf", "abc", "", "1.5"],
     "integer": ["-1", "nan", "inf", "abc", "", "1.5"],  # int_range(low, high) with low >= 0
     "seed": ["-1", "nan", "inf", "abc", "", "1.5", str(2**32)],
+    "seed_list": ["-1", "nan", "abc", "", "1.5", "0,", "0,-1", "0,0", str(2**32)],
     "step_count": ["-1", "nan", "inf", "-inf", "abc", "", "1.5", "2.5e0"],
     "finite_float": ["nan", "inf", "-inf", "abc", ""],
     "float_list": ["nan", "inf", "abc", "0,nan", "0,abc", "0.02,-1"],
@@ -43,6 +44,7 @@ EXTRA = {
     "--head-on-cone": ["-1", "90", "95"],
     "--alpha": ["-1"],
     "--repeats": ["0"],
+    "--reduction-factor": ["0.5"],  # "1" passes the type; tune itself rejects it (tests/test_tune.py)
 }
 
 

@@ -89,10 +89,12 @@ from uav_pursuit_env.cli_args import (
     add_env_args,
     check_out_dir,
     command_line,
+    finite_float,
     out_dir,
     positive_int,
     read_json_object,
     seed_int,
+    seed_list,
     step_count,
 )
 from uav_pursuit_env.errors import ConfigError, InputError
@@ -316,26 +318,6 @@ def trial_hyperparams(base: dict[str, Any], sample: dict[str, Any]) -> dict[str,
 
 
 # ---------------------------------------------------------------------------------- parser
-def _seed_list(text: str) -> list[int]:
-    parts = [p.strip() for p in str(text).split(",")]
-    if not parts or any(not p for p in parts):
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
-    seeds = [seed_int(p) for p in parts]
-    if len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"seeds must be distinct, got {text!r}")
-    return seeds
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
-
-
 def add_tune_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=list(ALGOS), default=None, help="algorithm (default: the file's, else ppo)")
     p.add_argument("--hyperparams", default=None, metavar="NAME|YAML",
@@ -344,7 +326,7 @@ def add_tune_args(p: argparse.ArgumentParser) -> None:
                    help="search space JSON {key: {type, low, high | values}} (default: the built-in one)")
     p.add_argument("--num-samples", type=positive_int, default=8,
                    help="configurations Optuna suggests (trials = num-samples x seeds)")
-    p.add_argument("--seeds", type=_seed_list, default=[0], metavar="S1,S2,...",
+    p.add_argument("--seeds", type=seed_list, default=[0], metavar="S1,S2,...",
                    help="each configuration is trained once per seed")
     p.add_argument("--max-timesteps", type=step_count(1), default=None, metavar="STEPS",
                    help="agent-steps per trial, ASHA's max_t (default: the base hyperparameters' n_timesteps)")
@@ -352,7 +334,7 @@ def add_tune_args(p: argparse.ArgumentParser) -> None:
                    help="agent-steps between reports to Tune (default: max-timesteps / 10)")
     p.add_argument("--grace-period", type=step_count(1), default=None, metavar="STEPS",
                    help="ASHA: agent-steps before a trial can be stopped (default: 2 x report-every)")
-    p.add_argument("--reduction-factor", type=_positive_float, default=3.0, help="ASHA's reduction factor (> 1)")
+    p.add_argument("--reduction-factor", type=finite_float(1.0), default=3.0, help="ASHA's reduction factor (> 1)")
     p.add_argument("--metric", choices=list(METRICS), default="eval_cost",
                    help="; ".join(f"{k} ({m}): {d}" for k, (m, d) in METRICS.items()))
     p.add_argument("--eval-suite", default=None, metavar="NAME|JSON",

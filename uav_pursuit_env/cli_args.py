@@ -5,7 +5,7 @@ subcommands from a ``commands`` module and uses these helpers with explicit argu
 
 * argparse ``type`` functions, the one place where command-line values are checked
   (a bad value is argparse's usage error, exit status 2, before anything runs):
-  :func:`positive_int`, :func:`nonneg_int`, :func:`seed_int`, :func:`step_count`,
+  :func:`positive_int`, :func:`nonneg_int`, :func:`seed_int`, :func:`seed_list`, :func:`step_count`,
   :func:`finite_float`, :func:`float_list` / :func:`alpha_list`, :func:`out_dir`,
   :func:`out_file`; :func:`add_alpha_args` gives every command the same ``--alpha``;
 * :class:`HelpFormatter`: subcommand help that shows every option's default;
@@ -136,6 +136,17 @@ def float_list(minimum: float | None = None, allow_empty: bool = False) -> Calla
 
     parse.__name__ = "float_list"
     return parse
+
+
+def seed_list(text: str) -> list[int]:
+    """An argparse ``type``: comma-separated distinct seeds (``"0,1,2"``), each a :func:`seed_int`."""
+    items = [x.strip() for x in str(text).split(",")]
+    if not items or any(not x for x in items):
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
+    seeds = [seed_int(x) for x in items]
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct seeds, got {text!r}")
+    return seeds
 
 
 #: The tracker's alpha, one value (``>= 0``, finite).
