@@ -290,3 +290,15 @@ def test_ray_space_matches_the_spec():
     assert isinstance(rs["n_epochs"], Integer) and (rs["n_epochs"].lower, rs["n_epochs"].upper) == (3, 11)
     assert isinstance(rs["learning_rate"], Float) and rs["learning_rate"].lower == 1e-5
     assert isinstance(rs["batch_size"], Categorical) and rs["batch_size"].categories == [64, 128]
+
+
+def test_no_finished_trial_means_nothing_to_export():
+    resolved = {"mode": "min", "metric": "eval_cost", "out": "OUT", "space": {"gamma": {}}}
+    rows = [{"trial_id": "a", "status": "stopped", "metric": 1.0, "config_index": 0, "gamma": 0.9},
+            {"trial_id": "b", "status": "error", "metric": None, "config_index": 1, "gamma": 0.95}]
+    with pytest.raises(ValueError, match="no trial finished"):
+        T.best_of(rows, resolved)
+    rows.append({"trial_id": "c", "status": "finished", "metric": 3.0, "config_index": 0, "gamma": 0.9})
+    best = T.best_of(rows, resolved)
+    assert best["best_trial"]["trial_id"] == "c"  # a stopped trial's lower value is not exportable
+    assert [c["mean_metric"] for c in best["configs_by_mean_over_seeds"]] == [2.0, None]
