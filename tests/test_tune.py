@@ -20,7 +20,7 @@ from uav_pursuit_cli.main import main  # noqa: E402
 from uav_pursuit_env.errors import ConfigError  # noqa: E402
 
 # one local Ray and one tiny tune per run: under `-n 2 --dist loadgroup` these tests share a worker
-pytestmark = pytest.mark.xdist_group("ray_tune")
+pytestmark = pytest.mark.xdist_group("ray")  # every Ray test module in one worker: one Ray at a time
 
 TINY = """
 algo: ppo
@@ -59,7 +59,7 @@ def tune_argv(files: Path, out: Path, *extra: str) -> list[str]:
 @pytest.fixture(scope="module")
 def local_ray():
     """A local Ray on loopback with 2 CPUs for this module; its processes are gone afterwards."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
     node = ray._private.worker._global_node
     pids = [p.process.pid for procs in node.all_processes.values() for p in procs]
     yield
