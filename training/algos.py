@@ -14,6 +14,14 @@ ALGOS: dict[str, str] = {
     "sac": "stable_baselines3:SAC",
 }
 
+#: Algorithms of the RLlib route (:mod:`training.rllib`; Ray is imported only there).
+RLLIB_ALGOS: dict[str, str] = {
+    "rllib-ppo": "ray.rllib.algorithms.ppo:PPO",
+}
+
+#: Every name ``train --algo`` takes.
+TRAIN_ALGOS: tuple[str, ...] = (*ALGOS, *RLLIB_ALGOS)
+
 #: The name used when neither the command line nor a file names one.
 DEFAULT_ALGO = "ppo"
 

@@ -124,7 +124,8 @@ def add_compare_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--models",
         default="",
-        help="learned models: run folders, zips or pretrained names, comma-separated (see the security note below)",
+        help="learned models: run folders, zips or pretrained names, comma-separated; RLlib run folders and "
+        "checkpoints too (see the security note below)",
     )
     p.add_argument("--episodes", type=positive_int, default=None, help="use only the suite's first N seeds")
     p.add_argument("--out", type=out_dir, default=None, help="output folder (default: results/compare/<suite>)")
@@ -176,7 +177,7 @@ def compare_suite(
     go to the tracker (default: its default reading)."""
     from uav_pursuit_env.rollout import episode_frames, rollout
 
-    from .policy import LearnedPolicy
+    from .policy import load_policy
 
     seeds = list(suite["seeds"])[: episodes or None]
     tracker_kw = dict(tracker_kw or {})
@@ -184,7 +185,7 @@ def compare_suite(
                             for a in alphas]
     skipped = []
     for m in models:
-        lp = m if isinstance(m, LearnedPolicy) else LearnedPolicy(m)
+        lp = load_policy(m) if isinstance(m, str | Path) else m  # SB3 or RLlib (training.policy.load_policy)
         tcfg = lp.env_config
         if tcfg is not None and tcfg.n_uavs != cfg.n_uavs:
             skipped.append(f"{lp.name} (trained with {tcfg.n_uavs} UAVs, suite has {cfg.n_uavs})")
@@ -275,7 +276,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
     """Resolve every suite, config and model first (so bad input writes nothing), then run."""
     import torch
 
-    from .policy import LearnedPolicy, pretrained_names
+    from .policy import LearnedPolicy, load_policy, pretrained_names
 
     torch.set_num_threads(max(1, int(args.threads)))
     if args.demo:
@@ -291,7 +292,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         names = [(name, out_root / name) for name in DEMO_SUITES]
         alphas = list(DEMO_ALPHAS)
     else:
-        models = [LearnedPolicy(m.strip()) for m in args.models.split(",") if m.strip()]
+        models = [load_policy(m.strip()) for m in args.models.split(",") if m.strip()]
         alphas = list(DEFAULT_ALPHAS if args.alpha is None else args.alpha)
         names = [(args.suite or DEFAULT_SUITE, args.out)]
     jobs = []

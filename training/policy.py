@@ -228,3 +228,14 @@ class LearnedPolicy:
         flat = self.normalize(obs.reshape(-1, obs.shape[-1])).astype(np.float32)
         act, _ = self.model.predict(flat, deterministic=True)
         return np.asarray(act, dtype=np.float64).reshape(obs.shape[:-1] + (2,))
+
+
+def load_policy(path: str | Path, name: str | None = None):
+    """The trained policy at ``path``: an :class:`training.rllib.RLlibPolicy` for an RLlib
+    run folder or checkpoint (``train --algo rllib-ppo``), else a :class:`LearnedPolicy`
+    (SB3). Both map observations ``(..., D)`` to actions ``(..., 2)`` when called."""
+    from .rllib import RLlibPolicy, is_rllib_model
+
+    if is_rllib_model(path):
+        return RLlibPolicy(path, name=name)
+    return LearnedPolicy(path, name=name)

@@ -6,6 +6,8 @@
     RUN_DIR/checkpoints/vecnormalize_<steps>.pkl
     RUN_DIR/model.zip, vecnormalize.pkl       the final model
     RUN_DIR/train_info.json                   steps, wall time and throughput per segment
+    RUN_DIR/checkpoints/rllib_<steps>/        RLlib runs (training.rllib): Algorithm checkpoints,
+    RUN_DIR/rllib_model/, metrics.csv         the final one, and one metrics row per iteration
 
 One process owns a run folder at a time: :func:`run_lock` holds ``train.lock`` (the owner's
 pid, host, start time and command) with an exclusive ``flock`` for as long as it trains.
@@ -43,7 +45,8 @@ CKPT_RE = re.compile(r"^ckpt_(\d+)\.zip$")
 LOCK_NAME = "train.lock"
 #: What a run folder holds (besides the lock); a new run refuses a folder with any of them
 #: unless ``--overwrite``, which removes exactly these.
-RUN_FILES = ("config.yaml", "config.json", "checkpoints", "model.zip", "vecnormalize.pkl", "train_info.json", "tb")
+RUN_FILES = ("config.yaml", "config.json", "checkpoints", "model.zip", "vecnormalize.pkl", "train_info.json", "tb",
+             "rllib_model", "metrics.csv")
 
 
 def checkpoint_path(run_dir: Path, steps: int) -> Path:

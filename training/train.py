@@ -98,6 +98,7 @@ from uav_pursuit_env.cli_args import (
     env_config_from_mapping,
     exit_status,
     finite_float,
+    nonneg_int,
     out_dir,
     positive_int,
     report_errors,
@@ -107,7 +108,7 @@ from uav_pursuit_env.cli_args import (
 from uav_pursuit_env.errors import ConfigError, InputError
 
 from . import hyperparams as H
-from .algos import ALGOS, algo_class
+from .algos import TRAIN_ALGOS, algo_class
 from .runs import (
     LOCK_NAME,
     RUN_FILES,
@@ -154,7 +155,8 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 # ---------------------------------------------------------------------------------- parser
 def add_train_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", choices=list(ALGOS), default=None, help="algorithm (default: the file's, else ppo)")
+    p.add_argument("--algo", choices=list(TRAIN_ALGOS), default=None,
+                   help="algorithm (default: the file's, else ppo); rllib-ppo: RLlib's PPO (training.rllib)")
     p.add_argument(
         "--hyperparams",
         default=None,
@@ -176,6 +178,8 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="replace the run already in --out (its config, checkpoints, model and logs)")
     p.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
                    help="continue RUN_DIR from its newest intact checkpoint, with its saved settings")
+    p.add_argument("--num-env-runners", type=nonneg_int, default=None, metavar="N",
+                   help="--algo rllib-ppo: RLlib sampling processes (default: the file's, else 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     g = p.add_argument_group("safe learning (training.safe)")
@@ -548,6 +552,8 @@ class Segment:
 
 def plan_run(args: argparse.Namespace, command: str) -> RunPlan:
     """Resolve the run from the parsed flags (a new run, or ``--resume``) and check it."""
+    if getattr(args, "num_env_runners", None) is not None:
+        raise ConfigError("--num-env-runners applies to --algo rllib-ppo only")
     return _plan_resume(args, command) if args.resume is not None else _plan_new(args, command)
 
 
@@ -961,8 +967,16 @@ def _finished(model, plan: RunPlan) -> bool:
 
 
 def run(args: argparse.Namespace, command: str) -> Path:
-    """Train (or resume) and return the run folder; ``command`` is recorded with the run."""
+    """Train (or resume) and return the run folder; ``command`` is recorded with the run.
+    An RLlib run (``--algo rllib-ppo``) goes to :func:`training.rllib.run`."""
     import torch
+
+    from .rllib import wants_rllib
+
+    if wants_rllib(args):
+        from .rllib import run as rllib_run
+
+        return rllib_run(args, command)
 
     torch.set_num_threads(max(1, int(args.threads)))
     plan = plan_run(args, command)

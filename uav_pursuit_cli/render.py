@@ -60,10 +60,10 @@ def _policy_arg(text: str) -> str:
 
 def _learned(name: str):
     """The trained model ``name`` (a run folder, a .zip or a shipped name)."""
-    from training.policy import LearnedPolicy, pretrained_names
+    from training.policy import load_policy, pretrained_names
 
     try:
-        return LearnedPolicy(name)
+        return load_policy(name)  # SB3, or RLlib (train --algo rllib-ppo)
     except InputError as exc:
         if Path(name).exists() or name in pretrained_names():
             raise
