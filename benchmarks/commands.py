@@ -11,6 +11,7 @@ BENCHMARKS = {
     "baseline": "benchmarks.bench_baseline",
     "train": "benchmarks.bench_train",
     "scaling": "benchmarks.bench_scaling",
+    "rllib": "benchmarks.bench_rllib",
 }
 
 
