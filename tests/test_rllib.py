@@ -296,3 +296,75 @@ def test_hyperparameter_resolution():
     assert R.DEFAULTS["model"]["fcnet_hiddens"] == [64, 64]  # the defaults are not mutated
     with pytest.raises(ConfigError, match="algo must be 'rllib-ppo'"):
         R.resolve_hyperparams({"algo": "ppo"})
+
+
+class _FakeAlgo:
+    """What :func:`training.rllib.learn` and :func:`record` use of an Algorithm: ``train()``
+    (``steps`` env-steps per call), ``iteration``, ``save_to_path``, ``stop``. ``on_train``
+    runs inside ``train`` (e.g. a Ctrl-C)."""
+
+    def __init__(self, steps: int, on_train=None):
+        self.steps, self.on_train, self.iteration, self.lifetime, self.saved = steps, on_train, 0, 0, []
+
+    def train(self):
+        self.iteration += 1
+        self.lifetime += self.steps
+        if self.on_train is not None:
+            self.on_train(self.iteration)
+        return {"num_env_steps_sampled_lifetime": self.lifetime,
+                "env_runners": {"episode_return_mean": -1.5, "episode_len_mean": 20.0, "tracking_cost": 2.0,
+                                "num_episodes_lifetime": self.iteration}}
+
+    def save_to_path(self, path):
+        Path(path).mkdir(parents=True)
+        (Path(path) / "rllib_checkpoint.json").write_text("{}")
+        self.saved.append(self.lifetime)
+
+    def stop(self):
+        pass
+
+
+def test_checkpoints_and_ctrl_c_without_ray(tmp_path, capfd, monkeypatch):
+    """The loop of ``train --algo rllib-ppo`` on a stand-in Algorithm: periodic checkpoints
+    every ``--checkpoint-freq`` agent-steps, Ctrl-C during an iteration stops after it with a
+    checkpoint and exit status 130, and ``--resume`` then plans from that checkpoint."""
+    import contextlib
+    import signal
+
+    run = tmp_path / "run"
+    box = {}
+
+    def fake_build(plan):
+        guard_press = (lambda it: it == 3 and signal.raise_signal(signal.SIGINT)) if box.get("interrupt") else None
+        algo = _FakeAlgo(50, guard_press)
+        box["algo"] = algo
+        return R.Trainer(plan, algo, {"agent_steps": 0, "env_steps": 0, "iteration": 0}), plan
+
+    monkeypatch.setattr(R, "build", fake_build)
+    monkeypatch.setattr(R, "ray_session", lambda n: contextlib.nullcontext())
+    box["interrupt"] = True
+    hp = tmp_path / "hp.yaml"
+    hp.write_text("algo: rllib-ppo\ntrain_batch_size: 50\nminibatch_size: 50\nenv: {max_cycles: 20}\n")
+    argv = ["train", "--hyperparams", str(hp), "--total-timesteps", "1000", "--checkpoint-freq", "200",
+            "--out", str(run), "--no-progress"]
+    assert _run(argv) == 130
+    out, err = capfd.readouterr()
+    assert "Ctrl-C: stopping after the current iteration" in err and "interrupted: saving a checkpoint" in err
+    # 100 agent-steps per iteration (50 env-steps x 2 UAVs): a checkpoint at 200, then Ctrl-C in iteration 3
+    assert box["algo"].saved == [100, 150]
+    assert [s for s, _ in R.rllib_checkpoints(run)] == [300, 200]
+    assert R.read_state(R.checkpoint_dir(run, 300)) == {"agent_steps": 300, "env_steps": 150, "iteration": 3}
+    assert not (run / R.MODEL_DIR).exists() and not (run / "train.lock").exists()
+    assert len((run / "metrics.csv").read_text().splitlines()) == 1 + 3
+    info = json.loads((run / "train_info.json").read_text())
+    assert info["segments"][-1]["status"] == "interrupted" and info["total_steps"] == 300
+    plan = R.plan_run(_train_args(["--resume", str(run)]), "test")
+    assert plan.resume and plan.candidates[0][0] == 300 and plan.hyperparams["n_timesteps"] == 1000
+    # a target that is not a whole number of iterations: a note, and the run ends at the next whole one
+    box["interrupt"] = False
+    run2 = tmp_path / "run2"
+    assert _run(["train", "--hyperparams", str(hp), "--total-timesteps", "950", "--checkpoint-freq", "0",
+                 "--out", str(run2), "--no-progress"]) == 0
+    out, err = capfd.readouterr()
+    assert "trains to about 1000" in err and "done: 1000 agent-steps (iteration 10)" in out
+    assert [s for s, _ in R.rllib_checkpoints(run2)] == [1000] and (run2 / R.MODEL_DIR).is_dir()

@@ -366,7 +366,20 @@ def plan_run(args: argparse.Namespace, command: str):
     if given:
         raise ConfigError(f"{', '.join(given)}: not supported with --algo {ALGO} (the SB3 route's safe-learning "
                           "options)")
+    require_rllib()
     return _plan_resume(args, command) if args.resume is not None else _plan_new(args, command)
+
+
+def require_rllib() -> None:
+    """:class:`ConfigError` with the install hint if Ray RLlib cannot be imported."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("ray.rllib") is not None
+    except ImportError:  # no ray at all
+        found = False
+    if not found:
+        raise ConfigError(f"--algo {ALGO} needs Ray RLlib: pip install 'uav-pursuit[rllib]'")
 
 
 def _given(value: Any) -> bool:
@@ -757,6 +770,10 @@ class RLlibPolicy:
 
     def __init__(self, path: str | Path, name: str | None = None):
         ckpt, module_dir, folder = resolve_rllib_path(path)
+        try:
+            require_rllib()
+        except ConfigError as exc:
+            raise InputError(f"{path} is an RLlib model: {exc}") from None
         self.path = ckpt
         self.run_config: dict[str, Any] = read_run_config(folder / "config.yaml") if folder is not None else {}
         try:
