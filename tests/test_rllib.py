@@ -360,6 +360,25 @@ def test_checkpoints_and_ctrl_c_without_ray(tmp_path, capfd, monkeypatch):
     assert info["segments"][-1]["status"] == "interrupted" and info["total_steps"] == 300
     plan = R.plan_run(_train_args(["--resume", str(run)]), "test")
     assert plan.resume and plan.candidates[0][0] == 300 and plan.hyperparams["n_timesteps"] == 1000
+    # a killed process had logged iterations 4 and 5 after that checkpoint: a resume drops them
+    with open(run / "metrics.csv", "a") as f:
+        f.write("4,400,200\n5,500,250\n")
+
+    def resumed_build(plan):
+        algo = _FakeAlgo(50)
+        algo.iteration, algo.lifetime = 3, 150
+        box["algo"] = algo
+        return R.Trainer(plan, algo, R.read_state(plan.candidates[0][1])), replace(plan, checkpoint=plan.candidates[0])
+
+    from dataclasses import replace
+
+    monkeypatch.setattr(R, "build", resumed_build)
+    assert _run(["train", "--resume", str(run), "--total-timesteps", "400", "--no-progress"]) == 0
+    out, err = capfd.readouterr()
+    assert "metrics.csv: dropped 2 row(s) after iteration 3" in err and "done: 400 agent-steps (iteration 4)" in out
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[:2] for r in rows[1:]] == [["1", "100"], ["2", "200"], ["3", "300"], ["4", "400"]]
+    monkeypatch.setattr(R, "build", fake_build)
     # a target that is not a whole number of iterations: a note, and the run ends at the next whole one
     box["interrupt"] = False
     run2 = tmp_path / "run2"

@@ -63,7 +63,7 @@ from uav_pursuit_env.cli_args import MAX_SEED, env_config_from_args, env_config_
 from uav_pursuit_env.errors import ConfigError, InputError
 
 from .algos import RLLIB_ALGOS
-from .runs import busy_error, lock_holder, read_run_config, run_lock, write_json
+from .runs import atomic_write, busy_error, lock_holder, read_run_config, run_lock, write_json
 
 #: The algorithm name of this route (``--algo``, a hyperparameter file's ``algo:``).
 ALGO = "rllib-ppo"
@@ -576,6 +576,29 @@ def _append_metrics(run_dir: Path, row: dict[str, Any]) -> None:
         w.writerow({k: ("" if row.get(k) is None else row[k]) for k in METRIC_FIELDS})
 
 
+def _trim_metrics(run_dir: Path, iteration: int) -> None:
+    """Drop the ``metrics.csv`` rows after ``iteration`` (written by a killed process after
+    the checkpoint a resume restores), so the file holds each iteration once."""
+    path = run_dir / METRICS_CSV
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    keep = [r for r in rows if str(r.get("iteration", "")).isdigit() and int(r["iteration"]) <= iteration]
+    if len(keep) == len(rows):
+        return
+
+    def write(p: Path) -> None:
+        with open(p, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRIC_FIELDS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(keep)
+
+    atomic_write(path, write)
+    print(f"note: {METRICS_CSV}: dropped {len(rows) - len(keep)} row(s) after iteration {iteration} "
+          "(trained after the checkpoint resumed from)", file=sys.stderr)
+
+
 def _iteration_guard():
     from .train import _Interrupts
 
@@ -707,6 +730,8 @@ def run(args: argparse.Namespace, command: str) -> Path:
                             _remove_run(plan.run_dir)
                         for p, _ in plan.skipped:
                             os.replace(p, p.with_name(p.name + ".corrupt"))
+                        if plan.resume:
+                            _trim_metrics(plan.run_dir, tr.iteration)
                         write_config(plan)
                     seg = learn(tr, plan, progress=not args.no_progress, guard=guard)
                     with guard.saving():
