@@ -12,6 +12,7 @@ BENCHMARKS = {
     "train": "benchmarks.bench_train",
     "scaling": "benchmarks.bench_scaling",
     "ray": "benchmarks.bench_ray",
+    "rllib": "benchmarks.bench_rllib",
 }
 
 
