@@ -221,6 +221,9 @@ def _train_args(argv: list[str]) -> argparse.Namespace:
         (["--algo", "rllib-ppo", "--set", "continuous_actions=false"], "continuous_actions=False is not supported"),
         (["--algo", "rllib-ppo", "--evader", "agent"], "evader='agent' needs a target policy"),
         (["--algo", "rllib-ppo", "--set", "n_uavs=0"], "n_uavs"),
+        (["--algo", "ppo", "--address", "auto"], "--address applies to --algo rllib-ppo only"),
+        (["--algo", "rllib-ppo", "--address", "127.0.0.1:1"], "cannot reach a Ray cluster at 127.0.0.1:1"),
+        (["--algo", "rllib-ppo", "--address", "nonsense"], "expected HOST:PORT"),
     ],
 )
 def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys, argv, message):

@@ -460,13 +460,22 @@ def _plan_resume(args: argparse.Namespace, command: str):
 
 # ------------------------------------------------------------------------------ Ray
 @contextlib.contextmanager
-def ray_session(num_cpus: int):
+def ray_session(num_cpus: int, address: str | None = None):
     """A local Ray (loopback, no dashboard) for the block, unless one is already running
-    (then it is used and left running)."""
+    (then it is used and left running). With ``address`` (``--address``): that cluster,
+    connected as the ``--backend ray`` commands do (:func:`uav_pursuit_env.backend.ray_backend`:
+    a checked address, one numba/BLAS thread per worker process, a clear error if it cannot
+    be reached)."""
     import ray
 
     if ray.is_initialized():
         yield
+        return
+    if address is not None:
+        from uav_pursuit_env.backend import ray_backend
+
+        with ray_backend(address):
+            yield
         return
     with _quiet():
         ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1",
@@ -709,7 +718,7 @@ def run(args: argparse.Namespace, command: str) -> Path:
               f"To train further, give --total-timesteps above {steps}.")
         return plan.run_dir
     created = not plan.run_dir.exists()
-    with ray_session(max(2, os.cpu_count() or 1, int(hp["num_env_runners"]))):
+    with ray_session(max(2, os.cpu_count() or 1, int(hp["num_env_runners"])), getattr(args, "address", None)):
         tr, plan = build(plan)
         try:
             if plan.resume:

@@ -180,6 +180,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="continue RUN_DIR from its newest intact checkpoint, with its saved settings")
     p.add_argument("--num-env-runners", type=nonneg_int, default=None, metavar="N",
                    help="--algo rllib-ppo: RLlib sampling processes (default: the file's, else 2)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="--algo rllib-ppo: run on this Ray cluster (auto, HOST:PORT, ray://...; "
+                        "docs/cluster.md); default: a private local Ray")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     g = p.add_argument_group("safe learning (training.safe)")
@@ -554,6 +557,8 @@ def plan_run(args: argparse.Namespace, command: str) -> RunPlan:
     """Resolve the run from the parsed flags (a new run, or ``--resume``) and check it."""
     if getattr(args, "num_env_runners", None) is not None:
         raise ConfigError("--num-env-runners applies to --algo rllib-ppo only")
+    if getattr(args, "address", None) is not None:
+        raise ConfigError("--address applies to --algo rllib-ppo only (SB3 trains in this process)")
     return _plan_resume(args, command) if args.resume is not None else _plan_new(args, command)
 
 
