@@ -144,7 +144,7 @@ def _finite_run(cfg: UAVPursuitConfig, seed: int, steps: int = 3) -> None:
     arrays = [core.observe(), core.state()]
     for _ in range(steps):
         ta = rng.uniform(-1.5, 1.5, (2, 2)) if cfg.agent_target else None
-        r = core.step(rng.uniform(-1.5, 1.5, (2, cfg.n_uavs, 2)), ta)
+        r = core.step(rng.uniform(-1.5, 1.5, (2, cfg.n_uavs, cfg.dims)), ta)
         arrays += [r.obs, r.rewards, r.target_reward, r.cost, core.state(), core.target_observe()]
     m = core.metrics()
     ms = m.pop("min_separation")

@@ -130,7 +130,8 @@ def action_space(cfg: UAVPursuitConfig | None = None) -> spaces.Space:
 
     if cfg is not None and not cfg.continuous_actions:
         return spaces.Discrete(len(UAV_ACTIONS))
-    return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+    dims = 3 if cfg is not None and cfg.dims == 3 else 2  # dims=3: (body x, body y, vertical)
+    return spaces.Box(-1.0, 1.0, (dims,), dtype=np.float32)
 
 
 def target_action_space(cfg: UAVPursuitConfig | None = None) -> spaces.Space:

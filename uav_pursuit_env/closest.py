@@ -116,3 +116,99 @@ def closest_approach_sq(Ax, Ay, Bx, By, Cx, Cy, h):  # pragma: no cover - compil
     else:
         best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, 0.0, h, g0, gh))
     return best
+
+
+# ------------------------------------------------------------------------------------------
+# three dimensions (dims=3): the same quartic with a third component. The method above never
+# used the dimension except through the dot products |d|^2, d.d', |C|^2, B.C, |B|^2 + 2 A.C, so
+# it carries over unchanged; these are the three-component versions (the 2-D kernel keeps its
+# own copy so its bits cannot change).
+# ------------------------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy", inline="always")
+def _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
+    dx = Ax + t * (Bx + t * Cx)
+    dy = Ay + t * (By + t * Cy)
+    dz = Az + t * (Bz + t * Cz)
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
+    dx = Ax + t * (Bx + t * Cx)
+    dy = Ay + t * (By + t * Cy)
+    dz = Az + t * (Bz + t * Cz)
+    return dx * (Bx + 2.0 * t * Cx) + dy * (By + 2.0 * t * Cy) + dz * (Bz + 2.0 * t * Cz)
+
+
+@njit(cache=True, error_model="numpy")
+def _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, lo, hi, glo, ghi):  # pragma: no cover - compiled
+    """:func:`_piece_min` in three dimensions."""
+    if not (glo < 0.0 and ghi > 0.0):
+        return np.inf
+    t = lo - glo * (hi - lo) / (ghi - glo)
+    if not (lo < t < hi):
+        t = 0.5 * (lo + hi)
+    tol = 4e-16 * max(abs(lo), abs(hi))
+    for _ in range(NEWTON_MAX_ITER):
+        gt = _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t)
+        if gt == 0.0:
+            break
+        if gt < 0.0:
+            lo = t
+        else:
+            hi = t
+        dg = qa * t * t + qb * t + qc
+        tn = t - gt / dg if dg > 0.0 else 0.5 * (lo + hi)
+        if not (lo < tn < hi):
+            tn = 0.5 * (lo + hi)
+        if abs(tn - t) <= tol or hi - lo <= tol:
+            t = tn
+            break
+        t = tn
+    return _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t)
+
+
+@njit(cache=True, error_model="numpy")
+def closest_approach_sq3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h):  # pragma: no cover - compiled
+    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` for 3-vectors (the method of
+    :func:`closest_approach_sq`)."""
+    best = min(_f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, 0.0), _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h))
+    qa = 6.0 * (Cx * Cx + Cy * Cy + Cz * Cz)
+    qb = 6.0 * (Bx * Cx + By * Cy + Bz * Cz)
+    qc = Bx * Bx + By * By + Bz * Bz + 2.0 * (Ax * Cx + Ay * Cy + Az * Cz)
+    r1, r2 = h, h
+    if qa == 0.0:
+        if qb != 0.0:
+            r = -qc / qb
+            if 0.0 < r < h:
+                r1 = r
+    else:
+        disc = qb * qb - 4.0 * qa * qc
+        if disc > 0.0:
+            q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
+            ra = q / qa
+            rb = qc / q if q != 0.0 else h
+            if ra > rb:
+                ra, rb = rb, ra
+            if 0.0 < ra < h:
+                r1 = ra
+                if 0.0 < rb < h:
+                    r2 = rb
+            elif 0.0 < rb < h:
+                r1 = rb
+    g0 = _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, 0.0)
+    gh = _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h)
+    if r1 < h:
+        g1 = _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, r1)
+        best = min(best, _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, r1))
+        best = min(best, _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, 0.0, r1, g0, g1))
+        if r2 < h:
+            g2 = _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, r2)
+            best = min(best, _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, r2))
+            best = min(best, _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, r1, r2, g1, g2))
+            best = min(best, _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, r2, h, g2, gh))
+        else:
+            best = min(best, _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, r1, h, g1, gh))
+    else:
+        best = min(best, _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, 0.0, h, g0, gh))
+    return best

@@ -108,6 +108,14 @@ RANGES: dict[str, Range] = {
     "ux_max": Range(0.0, MAX_ACCEL),
     "uy_min": Range(-MAX_ACCEL, 0.0),
     "uy_max": Range(0.0, MAX_ACCEL),
+    "dims": Range(2, 3),
+    "z_min": _LEN,
+    "z_max": _POS_LEN,
+    "climb_rate_max": Range(1e-3, MAX_SPEED),
+    "descent_rate_max": Range(1e-3, MAX_SPEED),
+    "gamma_max": Range(1e-3, 1.4),
+    "uz_max": Range(1e-3, MAX_ACCEL),
+    "init_altitude": _LEN,
     "w_max": Range(0.0, MAX_SPEED),
     "horizon_dt": Range(1e-4, 1e3),
     "dt": Range(1e-4, 1e3),
@@ -172,6 +180,31 @@ class UAVPursuitConfig:
     """Minimum lateral (body y, to the left) acceleration, m/s²."""
     uy_max: float = 2.0
     """Maximum lateral acceleration, m/s²."""
+
+    # --- 3-D (docs/paper-notes.md §3-D extension) ---------------------------------------
+    dims: int = 2
+    """2: the paper's planar model (every default below is unused); 3: the UAVs also fly a
+    vertical channel (altitude ``z``, vertical speed ``v_z``, vertical acceleration ``u_z``)
+    on top of the unchanged horizontal eqs. 5-7, which then bound the *horizontal* speed;
+    actions become ``Box(-1, 1, (3,))`` (body x, body y, vertical). The target stays on the
+    ground; the tracking cost is the ground-projected (horizontal) distance."""
+    z_min: float = 100.0
+    """Lowest altitude, m (``dims=3``); the UAV never leaves ``[z_min, z_max]``."""
+    z_max: float = 300.0
+    """Highest altitude, m (``dims=3``); must exceed ``z_min``."""
+    climb_rate_max: float = 5.0
+    """Largest climb rate ``v_z``, m/s (``dims=3``)."""
+    descent_rate_max: float = 5.0
+    """Largest descent rate ``-v_z``, m/s (``dims=3``)."""
+    gamma_max: float = 0.2617993877991494
+    """Flight-path-angle limit, rad (``dims=3``; default 15°): ``|v_z| <= tan(gamma_max)
+    |v_h|``, ``v_h`` the horizontal velocity."""
+    uz_max: float = 2.0
+    """Vertical acceleration limit ``|u_z|``, m/s² (``dims=3``); at least ``tan(gamma_max) *
+    -ux_min`` so the fpa limit can always be kept when the UAV slows down."""
+    init_altitude: float = 200.0
+    """Starting altitude of every UAV in every scenario, m (``dims=3``; ``v_z = 0``); inside
+    ``[z_min, z_max]``."""
 
     # --- actions ------------------------------------------------------------------------
     continuous_actions: bool = True
@@ -296,6 +329,13 @@ class UAVPursuitConfig:
             "ux_min",
             "ux_min * max(dt, horizon_dt) must be > -v_min (no reversing within a step)",
         )
+        if self.dims == 3:
+            need(self.z_min < self.z_max, "z_min", f"must be < z_max={self.z_max}")
+            need(self.z_min <= self.init_altitude <= self.z_max, "init_altitude",
+                 f"must lie in [z_min, z_max] = [{self.z_min}, {self.z_max}]")
+            need(self.uz_max >= math.tan(self.gamma_max) * -self.ux_min * (1.0 + 1e-12), "uz_max",
+                 "must be >= tan(gamma_max) * -ux_min (the fpa limit must stay reachable when slowing)")
+            need(self.continuous_actions, "continuous_actions", "dims=3 supports continuous actions only")
         need(self.scenario in SCENARIOS, "scenario", f"must be one of {SCENARIOS.names()}")
         need(
             self.v_min <= self.init_speed <= self.v_max,

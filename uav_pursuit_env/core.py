@@ -82,6 +82,17 @@ class UAVPursuitCore:
     same results. Details: :mod:`.parallel`.
     """
 
+    DIMS = 2
+    """Components of a UAV position (2: x, y; :class:`.core3d.UAVPursuitCore3D`: 3)."""
+
+    def __new__(cls, config: UAVPursuitConfig | None = None, *args, **kwargs):
+        # dims=3 is its own class (its own kernel, selected once here): the 2-D path is untouched
+        if cls is UAVPursuitCore and isinstance(config, UAVPursuitConfig) and config.dims == 3:
+            from .core3d import UAVPursuitCore3D
+
+            return super().__new__(UAVPursuitCore3D)
+        return super().__new__(cls)
+
     def __init__(self, config: UAVPursuitConfig | None = None, num_envs: int = 1, seed=None, num_threads=None):
         if isinstance(num_envs, bool | np.bool_) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise InputError(f"num_envs must be a positive int, got {num_envs!r}")
@@ -93,8 +104,8 @@ class UAVPursuitCore:
         E, N = self.E, self.N
         self.rngs = EnvGenerators.from_seed(seed, E)
         self.obs_dim = obs_dim(cfg)
-        self.pos = np.zeros((E, N, 2))
-        self.vel = np.zeros((E, N, 2))
+        self.pos = np.zeros((E, N, self.DIMS))
+        self.vel = np.zeros((E, N, self.DIMS))
         self.tpos = np.zeros((E, 2))
         self.tvel = np.zeros((E, 2))
         self.steps = np.zeros(E, dtype=np.int64)
@@ -106,7 +117,7 @@ class UAVPursuitCore:
         self.clip_total = np.zeros((E, N))
         self.safety_cost = np.zeros((E, N))  # this step's safety cost (StepResult.cost)
         self.episode_cost = np.zeros((E, N))  # its sum over the episode
-        self.accel = np.zeros((E, N, 2))  # applied acceleration, global frame
+        self.accel = np.zeros((E, N, self.DIMS))  # applied acceleration, global frame
         self._lim = dyn.limits(cfg)
         self._prm = step_params(cfg)
         rows = min(parallel.max_threads() if self.num_threads is None else self.num_threads, E)
@@ -165,7 +176,8 @@ class UAVPursuitCore:
             unknown = sorted(set(state) - set(_STATE_KEYS))
             raise InputError(f"unknown {what} keys {unknown}; valid: {sorted(_STATE_KEYS)}")
         out = {}
-        for key, shape in zip(_STATE_KEYS, ((N, 2), (N, 2), (2,), (2,))):
+        D = self.DIMS
+        for key, shape in zip(_STATE_KEYS, ((N, D), (N, D), (2,), (2,))):
             val = real_array(state.get(key, np.zeros(2)), f"{what}[{key!r}]")
             if broadcast and val.shape == shape or key not in state:
                 val = np.broadcast_to(val, (n, *shape))
@@ -177,7 +189,7 @@ class UAVPursuitCore:
             if key.endswith("_pos") and np.any(np.abs(val) > MAX_POSITION):
                 raise InputError(f"{what}[{key!r}]: coordinates must lie in [-{MAX_POSITION:g}, {MAX_POSITION:g}] m")
             out[key] = val
-        s = np.linalg.norm(out["uav_vel"], axis=-1)
+        s = np.linalg.norm(out["uav_vel"][..., :2], axis=-1)  # the (horizontal) speed
         tol = dyn.SPEED_RTOL * cfg.v_max
         if np.any(s < cfg.v_min - tol) or np.any(s > cfg.v_max + tol):
             raise InputError(f"{what}['uav_vel'] speeds must lie in [v_min, v_max] = [{cfg.v_min}, {cfg.v_max}]")
@@ -200,7 +212,7 @@ class UAVPursuitCore:
         validated. Returns arrays with one row per selected env."""
         m = self._all(mask)
         rngs = self.rngs[m]
-        st = self._scenario.sample(rngs, self.cfg)
+        st = self._scenario_state(self._scenario.sample(rngs, self.cfg))
         try:
             return self._check_state_arrays(st, len(rngs), False, "state")
         except InputError as err:
@@ -237,14 +249,22 @@ class UAVPursuitCore:
         self.safety_cost[m] = 0.0
         self.episode_cost[m] = 0.0
         self.accel[m] = 0.0
+        self._start_separation(m)
+
+    def _scenario_state(self, st: dict) -> dict:
+        """A scenario's draw as this core's state (dims=3 adds the vertical channel)."""
+        return st
+
+    def _start_separation(self, m: np.ndarray) -> None:
+        """``min_sep`` of the envs where ``m`` is true: their starting separation."""
         closest_pair_kernel(self.pos, self._use_grid, m, self.min_sep, self._fscratch, self._iscratch)
 
     # ---------------------------------------------------------------------------- helpers
     def check_actions(self, actions) -> np.ndarray:
-        """``actions`` as float64 ``(E, N, 2)``, validated (:func:`real_array`, shape, finite)."""
+        """``actions`` as float64 ``(E, N, DIMS)``, validated (:func:`real_array`, shape, finite)."""
         a = real_array(actions, "actions")
-        if a.shape != (self.E, self.N, 2):
-            raise InputError(f"actions must have shape {(self.E, self.N, 2)}, got {a.shape}")
+        if a.shape != (self.E, self.N, self.DIMS):
+            raise InputError(f"actions must have shape {(self.E, self.N, self.DIMS)}, got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise InputError("actions must be finite (got NaN or inf)")
         return a

@@ -277,3 +277,137 @@ def is_feasible(u: np.ndarray, v: np.ndarray, interval: float, cfg, tol: float =
     ok = (viol["box_long"] <= tol) & (viol["box_lat"] <= tol) & (viol["turn"] <= tol)
     stol = SPEED_RTOL * cfg.v_max + tol
     return ok & (viol["speed_max"] <= stol) & (viol["speed_min"] <= stol)
+
+
+# ------------------------------------------------------------------------------------------
+# the vertical channel (dims=3; docs/paper-notes.md "3-D extension")
+# ------------------------------------------------------------------------------------------
+# The 3-D step is the 2-D horizontal step above, unchanged, plus this channel: altitude z,
+# vertical speed v_z, vertical acceleration u_z (zero-order hold). Constraints, with the
+# step's new horizontal speed s' (the horizontal eqs. 5-7 bound the horizontal speed):
+#   * |u_z| <= uz_max;
+#   * -min(descent_rate_max, tan(gamma_max) s') <= v_z' <= min(climb_rate_max, tan(gamma_max) s')
+#     (rates and flight-path angle, at the end of the step, as eq. 6 is);
+#   * z' in [z_min, z_max], and the UAV can still stop inside the band: z' + S(v_z') <= z_max,
+#     z' - S(-v_z') >= z_min, S(v) the distance full braking needs (stopping_distance_z).
+# The last one makes the band invariant: from any state that satisfies it some command keeps it
+# (full braking), so the projection never meets an empty set. All bounds are on the new vertical
+# speed w = v_z + h u_z, which gives one interval of u_z (vertical_limits_z).
+
+
+def vlimits(cfg: UAVPursuitConfig) -> np.ndarray:
+    """The vertical limits as one float64 vector, the form the ``_z`` kernels take:
+    ``[z_min, z_max, climb_rate_max, descent_rate_max, tan(gamma_max), uz_max]``."""
+    return np.array(
+        [cfg.z_min, cfg.z_max, cfg.climb_rate_max, cfg.descent_rate_max, np.tan(cfg.gamma_max), cfg.uz_max],
+        dtype=np.float64,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def stopping_distance_z(v, interval, uz_max):
+    """``S(v)``: the height full braking (``u_z = -uz_max`` per step, the last step exactly
+    to rest) covers from vertical speed ``v >= 0`` in steps of ``interval``; 0 for ``v <= 0``.
+    With ``a = uz_max h``, ``v = q a + r``, ``0 < r <= a``: ``S = a h q^2 / 2 + h q r + h r / 2``."""
+    a = uz_max * interval
+    vp = emax(v, 0.0)
+    q = emax(np.ceil(vp / a) - 1.0, 0.0)
+    r = vp - q * a
+    return 0.5 * a * interval * q * q + interval * q * r + 0.5 * interval * r
+
+
+@njit(cache=True, error_model="numpy")
+def braking_speed_z(m, interval, uz_max):
+    """The largest new vertical speed ``w`` with ``h w / 2 + S(w) <= m`` (the inverse of that
+    continuous, increasing, piecewise-linear function; ``2 m / h`` for ``m <= 0``)."""
+    a = uz_max * interval
+    unit = 0.5 * a * interval  # F(q a) = unit * q (q + 1)
+    mp = emax(m, 0.0)
+    q = np.floor(0.5 * (np.sqrt(1.0 + 8.0 * mp / (a * interval)) - 1.0))
+    q = eselect(unit * q * (q + 1.0) > mp, q - 1.0, q)  # rounding of the sqrt, both ways
+    q = eselect(unit * (q + 1.0) * (q + 2.0) <= mp, q + 1.0, q)
+    q = emax(q, 0.0)
+    w_pos = q * a + (mp - unit * q * (q + 1.0)) / (interval * (q + 1.0))
+    return eselect(m > 0.0, w_pos, 2.0 * m / interval)
+
+
+@njit(cache=True, error_model="numpy")
+def vertical_limits_z(z, vz, speed1, interval, vlim):
+    """The interval ``(lo, hi)`` of vertical accelerations allowed from altitude ``z`` and
+    vertical speed ``vz`` when the step ends at horizontal speed ``speed1`` (see above).
+    Non-empty from any state that satisfies the constraints (full braking is in it); ``hi``
+    is raised to ``lo`` if rounding makes it smaller."""
+    h = interval
+    fpa = vlim[4] * speed1
+    a = vlim[5] * h
+    w_hi = emin(emin(vlim[2], fpa), vz + a)
+    w_hi = emin(w_hi, braking_speed_z(vlim[1] - z - 0.5 * h * vz, h, vlim[5]))
+    w_lo = emax(emax(-vlim[3], -fpa), vz - a)
+    w_lo = emax(w_lo, -braking_speed_z(z - vlim[0] + 0.5 * h * vz, h, vlim[5]))
+    lo = (w_lo - vz) / h
+    hi = (w_hi - vz) / h
+    return lo, emax(hi, lo)
+
+
+@njit(cache=True, error_model="numpy")
+def project_vertical_z(uz, z, vz, speed1, interval, vlim):
+    """Clip a vertical acceleration onto :func:`vertical_limits_z` (feasible ones unchanged)."""
+    lo, hi = vertical_limits_z(z, vz, speed1, interval, vlim)
+    return emin(emax(uz, lo), hi)
+
+
+@njit(cache=True, error_model="numpy")
+def action_to_vertical_z(a2, vlim):
+    """Normalised vertical action in ``[-1, 1]`` (clipped first) to ``u_z = a2 uz_max``."""
+    return emin(emax(a2, -1.0), 1.0) * vlim[5]
+
+
+@njit(cache=True, error_model="numpy")
+def speed_after_xy(speed, lon, lat, interval, lim):
+    """The horizontal speed after a step with body command ``(lon, lat)`` from ``speed``,
+    clamped into ``[v_min, v_max]`` as :func:`integrate_xy` clamps it."""
+    s1 = np.sqrt((speed + interval * lon) ** 2 + (interval * lat) ** 2)
+    return emin(emax(s1, lim[0]), lim[1])
+
+
+@njit(cache=True, error_model="numpy")
+def integrate_z(z, vz, uz, dt, vlim):
+    """Exact zero-order-hold step of the vertical channel; the altitude is clamped into
+    ``[z_min, z_max]``, which for a feasible ``u_z`` only removes rounding."""
+    nz = z + dt * vz + 0.5 * dt * dt * uz
+    return emin(emax(nz, vlim[0]), vlim[1]), vz + dt * uz
+
+
+def vertical_state_ok(z, vz, speed, interval: float, cfg, tol: float = 1e-6):
+    """Whether vertical states satisfy the channel's constraints (band, rates, fpa at
+    horizontal ``speed``, and the stopping condition), with tolerance ``tol`` (m, m/s)."""
+    z, vz, speed = (np.asarray(x, dtype=float) for x in (z, vz, speed))
+    ta = np.tan(cfg.gamma_max)
+    up = np.minimum(cfg.climb_rate_max, ta * speed)
+    down = np.minimum(cfg.descent_rate_max, ta * speed)
+    s_up = stopping_distance_z(vz, interval, cfg.uz_max)
+    s_dn = stopping_distance_z(-vz, interval, cfg.uz_max)
+    return (
+        (vz <= up + tol) & (vz >= -down - tol)
+        & (z + s_up <= cfg.z_max + tol) & (z - s_dn >= cfg.z_min - tol)
+    )
+
+
+def vertical_violation(z, vz, uz, speed1, interval: float, cfg) -> dict:
+    """Violation (>= 0) of each vertical constraint for one step with command ``uz`` from
+    ``(z, vz)``, the step ending at horizontal speed ``speed1``; written directly from the
+    inequalities (not from :func:`vertical_limits_z`), for tests. Keys: ``accel``, ``climb``,
+    ``descent``, ``fpa`` (m/s), ``z_max``, ``z_min`` (m, of the new altitude)."""
+    z, vz, uz, speed1 = (np.asarray(x, dtype=float) for x in (z, vz, uz, speed1))
+    h = interval
+    w = vz + h * uz
+    nz = z + h * vz + 0.5 * h * h * uz
+    zero = 0.0
+    return {
+        "accel": np.maximum(np.abs(uz) - cfg.uz_max, zero),
+        "climb": np.maximum(w - cfg.climb_rate_max, zero),
+        "descent": np.maximum(-w - cfg.descent_rate_max, zero),
+        "fpa": np.maximum(np.abs(w) - np.tan(cfg.gamma_max) * speed1, zero),
+        "z_max": np.maximum(nz - cfg.z_max, zero),
+        "z_min": np.maximum(cfg.z_min - nz, zero),
+    }

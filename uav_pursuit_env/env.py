@@ -245,7 +245,7 @@ class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
         unknown = [ag for ag in actions if ag not in self.agents]
         if missing or unknown:
             raise InputError(f"actions: missing agents {missing}, unknown agents {unknown}")
-        arr = np.empty((1, self.config.n_uavs, 2))
+        arr = np.empty((1, self.config.n_uavs, self.core.DIMS))
         for i, ag in enumerate(self.uav_agents):
             arr[0, i] = self._one_action(ag, actions[ag])
         ta = self._one_action(TARGET, actions[TARGET])[None] if self.config.agent_target else None
@@ -257,8 +257,9 @@ class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
             table = act_sets.TARGET_ACTIONS if agent == TARGET else act_sets.UAV_ACTIONS
             return act_sets.decode(act, table, shape=(), what=f"action of {agent!r}")
         x = real_array(act, f"action of {agent!r}")
-        if x.shape != (2,):
-            raise InputError(f"action of {agent!r} must have shape (2,), got {x.shape}")
+        shape = (2,) if agent == TARGET else (self.core.DIMS,)  # dims=3: (body x, body y, vertical)
+        if x.shape != shape:
+            raise InputError(f"action of {agent!r} must have shape {shape}, got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise InputError(f"action of {agent!r} must be finite, got {x}")
         return x

@@ -46,6 +46,9 @@ The writer :func:`write_observation` is compiled (numba) and called by the step 
 (:mod:`uav_pursuit_env.kernel`) on the new state while it is still in cache; the decoders
 (:func:`neighbor_slots`, ``baselines.CollisionAvoidanceTracker.decode``) read the same
 named indices. Gymnasium is imported only inside the ``*_space`` functions.
+
+``dims=3``: the sizes, bounds and spaces below dispatch to :mod:`.observation3d` (its own
+layout, with altitude and vertical components); everything above is the ``dims=2`` one.
 """
 
 from __future__ import annotations
@@ -100,16 +103,28 @@ def slot_offset(j):
 
 def obs_dim(cfg: UAVPursuitConfig) -> int:
     """Length of one UAV's observation vector, ``7 + 5 K``."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.obs_dim(cfg)
     return OWN_DIM + NEIGHBOR_DIM * cfg.k
 
 
 def target_obs_dim(cfg: UAVPursuitConfig) -> int:
     """Length of the ``target`` agent's observation, ``2 + 4 N``."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.target_obs_dim(cfg)
     return TARGET_OWN_DIM + TARGET_UAV_DIM * cfg.n_uavs
 
 
 def state_dim(cfg: UAVPursuitConfig) -> int:
     """Length of the global state, ``4 N + 5``."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.state_dim(cfg)
     return 4 * cfg.n_uavs + 5
 
 
@@ -207,6 +222,10 @@ def _box(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def observation_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` float32 bounds of one UAV's observation (see the module docstring)."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.observation_bounds(cfg)
     d = obs_dim(cfg)
     V, P = cfg.obs_vel_scale, cfg.obs_pos_scale
     vmax, wmax = _speed_bounds(cfg)
@@ -229,6 +248,10 @@ def observation_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def target_observation_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` float32 bounds of the target agent's observation."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.target_observation_bounds(cfg)
     V = cfg.obs_vel_scale
     vmax, wmax = _speed_bounds(cfg)
     low, high = np.full(target_obs_dim(cfg), -np.inf), np.full(target_obs_dim(cfg), np.inf)
@@ -243,6 +266,10 @@ def target_observation_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.nda
 def state_bounds(cfg: UAVPursuitConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` float32 bounds of the global state (time in ``[0, 1]`` holds within
     an episode: the env and the VecEnv never step past ``max_cycles``)."""
+    if cfg.dims == 3:
+        from . import observation3d
+
+        return observation3d.state_bounds(cfg)
     N, V = cfg.n_uavs, cfg.obs_vel_scale
     vmax, wmax = _speed_bounds(cfg)
     low, high = np.full(state_dim(cfg), -np.inf), np.full(state_dim(cfg), np.inf)

@@ -166,14 +166,15 @@ class SingleEnvRendering:
     ``self._renderer``."""
 
     def _positions(self) -> np.ndarray:
-        """UAV positions and the target's, ``(N + 1, 2)``: one entry of the trail."""
-        return np.concatenate((self.core.pos[0], self.core.tpos[0][None]), axis=0).copy()
+        """UAV positions and the target's, ``(N + 1, 2)``: one entry of the trail (dims=3: the
+        ground projection; the frame is drawn from above)."""
+        return np.concatenate((self.core.pos[0, :, :2], self.core.tpos[0][None]), axis=0).copy()
 
     def render(self):
         if self.render_mode is None:
             return None
         frame = render_frame(
-            self.core.pos[0], self.core.vel[0], self.core.tpos[0], np.asarray(self._trail), self.config,
+            self.core.pos[0, :, :2], self.core.vel[0, :, :2], self.core.tpos[0], np.asarray(self._trail), self.config,
             step=int(self.core.steps[0]),
         )
         if self.render_mode == "rgb_array":

@@ -194,9 +194,10 @@ class UAVPursuitVecEnv(CoreVecEnv):
                 a = a.reshape(self.num_envs)
             return decode(a, UAV_ACTIONS, shape=(self.num_envs,)).reshape(self.n_envs, self.n_uavs, 2)
         a = real_array(actions, "actions")
-        if a.shape not in ((self.num_envs, 2), (self.n_envs, self.n_uavs, 2)):
-            raise InputError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        a = a.reshape(self.n_envs, self.n_uavs, 2)
+        D = self.core.DIMS  # dims=3: (body x, body y, vertical)
+        if a.shape not in ((self.num_envs, D), (self.n_envs, self.n_uavs, D)):
+            raise InputError(f"actions must have shape ({self.num_envs}, {D}), got {a.shape}")
+        a = a.reshape(self.n_envs, self.n_uavs, D)
         self.core.check_actions(a)
         return a
 
