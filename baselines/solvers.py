@@ -585,3 +585,85 @@ def brute_force_command(y, v, z, config: UAVPursuitConfig, n: int = 2001):
     """Dense brute-force ``u*`` in the global frame (test oracle; slow)."""
     shape, s, d, v_b = _body_inputs(y, v, z)
     return dyn.to_global(brute_force_body(s, d, config, n=n).reshape(*shape, 2), v_b)
+
+
+# ------------------------------------------------------------------------------------------
+# dims=3 (docs/paper-notes.md "3-D extension")
+# ------------------------------------------------------------------------------------------
+def vertical_command(z, vz, speed1, config: UAVPursuitConfig, z_ref):
+    """The vertical acceleration minimising ``b_z^2 = (z + 2 Dt v_z + Dt^2 u_z - z_ref)^2``
+    over the feasible interval (:func:`uav_pursuit_env.dynamics.vertical_limits_z` with the
+    interval ``horizon_dt``, the fpa at the new horizontal speed ``speed1``): a convex
+    quadratic in one variable, so the clip of its root ``(z_ref - z - 2 Dt v_z) / Dt^2`` is
+    exact. With ``z_ref = 0`` it minimises the slant worst-case cost's vertical part."""
+    h = float(config.horizon_dt)
+    z, vz, speed1 = (np.asarray(x, dtype=float) for x in (z, vz, speed1))
+    u0 = (np.asarray(z_ref, dtype=float) - z - 2.0 * h * vz) / (h * h)
+    return dyn.project_vertical_z(u0, z, vz, speed1, h, dyn.vlimits(config))
+
+
+def worst_case_command_3d(y, v, z, config: UAVPursuitConfig, metric: str = "ground", z_ref=None,
+                          solver: str = "exact", rng=None):
+    """``u*`` in 3-D (GLOBAL frame, (..., 3)) for UAV states ``y``, ``v`` (..., 3) and the
+    ground target ``z`` (..., 2), ``config.dims == 3``.
+
+    The horizontal part is the 2-D :func:`worst_case_command` (the cost's horizontal part is
+    the 2-D one and the horizontal feasible set does not depend on ``u_z``). The vertical
+    part is :func:`vertical_command` at the resulting horizontal speed: towards ``z_ref``
+    (default ``config.init_altitude``, an altitude hold: with ``metric="ground"`` the cost
+    does not depend on ``u_z``, so every feasible ``u_z`` is optimal) or, with
+    ``metric="slant"``, towards 0, which is optimal whenever the fpa limit cannot bind
+    (``tan(gamma_max) v_min >= max(climb_rate_max, descent_rate_max)``, the defaults); see
+    docs/paper-notes.md "3-D extension"."""
+    check_config(config)
+    from uav_pursuit_env.tracking import check_metric
+
+    check_metric(metric)
+    if config.dims != 3:
+        raise ConfigError("worst_case_command_3d needs a config with dims=3")
+    arrs = []
+    for name, x, k in (("y", y, 3), ("v", v, 3), ("z", z, 2)):
+        a = real_array(x, f"worst_case_command_3d: {name}")
+        if a.ndim < 1 or a.shape[-1] != k:
+            raise InputError(f"worst_case_command_3d: {name} must have a trailing dimension of {k}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"worst_case_command_3d: {name} must be finite (got NaN or inf)")
+        arrs.append(a)
+    y, v, z = arrs
+    uh = worst_case_command(y[..., :2], v[..., :2], z, config, solver=solver, rng=rng)
+    vh = np.broadcast_to(v[..., :2], uh.shape)
+    s1 = dyn.speed_of(vh + config.horizon_dt * uh)
+    s1 = np.clip(s1, config.v_min, config.v_max)
+    ref = 0.0 if metric == "slant" else (config.init_altitude if z_ref is None else z_ref)
+    shape = uh.shape[:-1]
+    uz = vertical_command(np.broadcast_to(y[..., 2], shape), np.broadcast_to(v[..., 2], shape), s1, config, ref)
+    return np.concatenate((uh, np.asarray(uz, dtype=float).reshape(*shape, 1)), axis=-1)
+
+
+def brute_force_command_3d(y, v, z, config: UAVPursuitConfig, metric: str = "ground", n: int = 301,
+                           n_z: int = 201):
+    """Brute-force 3-D ``u*`` for one UAV (test oracle): a dense grid of feasible body
+    commands ``(lon, lat)`` (``n`` lateral values, ``n`` longitudinal values each, within the
+    2-D feasible set) times ``n_z`` vertical values in each one's vertical interval (the fpa
+    at that command's new speed); returns ``(u_global (3,), J)`` of the best."""
+    from uav_pursuit_env.tracking import worst_case_cost_3d
+
+    y, v, z = (np.asarray(x, dtype=float) for x in (y, v, z))
+    h, lim, vl = float(config.horizon_dt), dyn.limits(config), dyn.vlimits(config)
+    s = float(np.hypot(v[0], v[1]))
+    lat_lo, lat_hi = lateral_limits_xy(s, h, lim)
+    lat = np.linspace(lat_lo, lat_hi, n)
+    lo, hi = longitudinal_limits_xy(s, lat, h, lim)
+    f = np.linspace(0.0, 1.0, n)
+    lon = lo[:, None] + f[None, :] * (hi - lo)[:, None]
+    lat = np.broadcast_to(lat[:, None], lon.shape)
+    s1 = dyn.speed_after_xy(s, lon, lat, h, lim)
+    zlo, zhi = dyn.vertical_limits_z(y[2], v[2], s1, h, vl)
+    g = np.linspace(0.0, 1.0, n_z)
+    uz = zlo[..., None] + g * (zhi - zlo)[..., None]
+    ub = np.stack(np.broadcast_arrays(lon[..., None], lat[..., None]), axis=-1)
+    ug = dyn.to_global(ub, np.broadcast_to(v[:2], ub.shape))
+    u3 = np.concatenate((np.broadcast_to(ug, (*uz.shape, 2)), uz[..., None]), axis=-1)
+    j = worst_case_cost_3d(u3, y, v, z, h, config.w_max, metric)
+    k = np.unravel_index(np.argmin(j), j.shape)
+    return u3[k], float(j[k])

@@ -181,3 +181,48 @@ def worst_case_heading(u, y, v, z, horizon_dt: float, agent_axis: int | None = N
         return np.array(worst_case_velocity_xy(float(s[0]), float(s[1]), 1.0))
     ex, ey = worst_case_velocity_xy(np.ascontiguousarray(s[..., 0]), np.ascontiguousarray(s[..., 1]), 1.0)
     return np.stack((ex, ey), axis=-1)
+
+
+# ------------------------------------------------------------------------------------------
+# dims=3 (docs/paper-notes.md "3-D extension"): UAV vectors (..., 3), the target on the ground
+# ------------------------------------------------------------------------------------------
+METRICS_3D = ("ground", "slant")
+"""``ground``: the horizontal (ground-projected) distance, the env's choice; ``slant``: the
+3-D distance to the target at altitude 0."""
+
+
+def check_metric(metric: str) -> str:
+    if metric not in METRICS_3D:
+        raise ValueError(f"metric must be one of {METRICS_3D}, got {metric!r}")
+    return metric
+
+
+def altitude_offsets(u_z, y_z, v_z, horizon_dt: float, z_ref=0.0):
+    """``(a_z, b_z)``: the predicted altitudes after one and two intervals minus ``z_ref``
+    (the vertical parts of ``y1 - z1`` and ``y2 - z1`` for a ground target when ``z_ref = 0``)."""
+    dt = horizon_dt
+    a_z = np.asarray(y_z, dtype=float) + dt * np.asarray(v_z, dtype=float) - z_ref
+    return a_z, a_z + dt * np.asarray(v_z, dtype=float) + dt * dt * np.asarray(u_z, dtype=float)
+
+
+def worst_case_cost_3d(u, y, v, z, horizon_dt: float, w_max: float, metric: str = "ground"):
+    """``J_worst`` in 3-D: ``u``, ``y``, ``v`` (..., 3), the ground target ``z`` (..., 2).
+    ``ground``: exactly the 2-D :func:`worst_case_cost` of the horizontal parts (``u_z``
+    plays no part); ``slant``: plus ``a_z^2 + b_z^2`` (:func:`altitude_offsets`), since the
+    target cannot move vertically the worst heading is the 2-D one."""
+    check_metric(metric)
+    u, y, v = (np.asarray(x, dtype=float) for x in (u, y, v))
+    j = worst_case_cost(u[..., :2], y[..., :2], v[..., :2], z, horizon_dt, w_max)
+    if metric == "slant":
+        a_z, b_z = altitude_offsets(u[..., 2], y[..., 2], v[..., 2], horizon_dt)
+        j = j + a_z * a_z + b_z * b_z
+    return j
+
+
+def altitude_cost(z, vz, uz, dt: float, z_ref=0.0):
+    """``∫_0^dt (z(t) - z_ref)^2 dt`` with ``z(t) = z + vz t + uz t^2 / 2``: the term the
+    slant distance adds to eq. 1 over a step (closed form)."""
+    a = np.asarray(z, dtype=float) - z_ref
+    b = np.asarray(vz, dtype=float)
+    c = 0.5 * np.asarray(uz, dtype=float)
+    return a * a * dt + a * b * dt**2 + (b * b + 2.0 * a * c) * dt**3 / 3.0 + b * c * dt**4 / 2.0 + c * c * dt**5 / 5.0
