@@ -516,3 +516,42 @@ def _blend_batch(s, d, us, ua, alpha, h, w_max, lim, taus, budget_mode, out, gam
             s[i], d[i, 0], d[i, 1], us[i, 0], us[i, 1], ua[i, 0], ua[i, 1], alpha, h, w_max, lim, taus[i],
             budget_mode,
         )
+
+
+# ------------------------------------------------------------------------------------------
+# dims=3: the vertical component of the avoidance command (docs/paper-notes.md "3-D extension")
+# ------------------------------------------------------------------------------------------
+def vertical_escape(nb, nbv, mask, heading, r_th: float, tie_tol: float = 1e-6) -> np.ndarray:
+    """The vertical escape direction of each UAV: ``+1`` climb, ``-1`` descend, ``0`` no
+    intruder. ``nb``, ``nbv`` ``(n, K, 3)``: the neighbours' offsets and relative velocities
+    (other minus own; horizontal body components, then the vertical one), ``mask (n, K)``,
+    ``heading (n, 2)``: the own global heading ``(cos, sin)``.
+
+    An intruder counts if it is within ``r_th`` (3-D distance) and closing (``nb . nbv < 0``).
+    The one with the smallest predicted miss distance (straight flight, the ``cpa`` reading of
+    eq. 19) decides: the UAV escapes away from the intruder's altitude at the closest point of
+    approach, ``sign(-(nb_z + t_cpa nbv_z))``. When that vertical miss is below ``tie_tol``
+    times the distance (a head-on at one altitude, where both UAVs see the same picture) the
+    hemispherical rule breaks the tie: eastbound (``cos > 0``, or ``cos = 0`` and ``sin > 0``)
+    climbs, westbound descends; two UAVs with opposite headings therefore part vertically."""
+    nb, nbv = np.asarray(nb, dtype=float), np.asarray(nbv, dtype=float)
+    mask = np.asarray(mask, dtype=bool)
+    heading = np.asarray(heading, dtype=float)
+    dist = np.sqrt((nb * nb).sum(-1))
+    closing = (nb * nbv).sum(-1) < 0.0
+    vv = (nbv * nbv).sum(-1)
+    t_cpa = np.where(vv > 0.0, np.maximum(-(nb * nbv).sum(-1) / np.where(vv > 0.0, vv, 1.0), 0.0), 0.0)
+    miss = nb + t_cpa[..., None] * nbv
+    miss_d = np.sqrt((miss * miss).sum(-1))
+    cand = mask & (dist <= r_th) & closing
+    key = np.where(cand, miss_d, np.inf)
+    k = np.argmin(key, axis=-1)
+    ar = np.arange(nb.shape[0])
+    any_cand = cand.any(-1) if cand.size else np.zeros(nb.shape[0], dtype=bool)
+    if not any_cand.any():
+        return np.zeros(nb.shape[0])
+    mz = miss[ar, k, 2]
+    east = (heading[:, 0] > 0.0) | ((heading[:, 0] == 0.0) & (heading[:, 1] > 0.0))
+    tie = np.abs(mz) <= tie_tol * np.maximum(dist[ar, k], 1e-12)
+    sign = np.where(tie, np.where(east, 1.0, -1.0), -np.sign(mz))
+    return np.where(any_cand, sign, 0.0)

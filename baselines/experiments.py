@@ -34,7 +34,7 @@ from uav_pursuit_env.results import (
 )
 from uav_pursuit_env.rollout import RolloutResult, episode_frames, rollout
 
-from .tracker import CollisionAvoidanceTracker
+from .tracker import CollisionAvoidanceTracker, CollisionAvoidanceTracker3D
 
 PAPER_ALPHAS = tuple(np.round(np.arange(0.0, 0.0951, 0.005), 3))
 #: The reference of every paired comparison: the tracker at the paper's alpha.
@@ -44,6 +44,8 @@ REF_ALPHA = 0.02
 def tracker_policy(cfg: UAVPursuitConfig, alpha: float, **kw):
     """``act_batch`` of a :class:`CollisionAvoidanceTracker`; ``kw`` go to its constructor
     (e.g. ``r_th``, ``centre``, ``head_on_cone_deg``, ``escape``)."""
+    if cfg.dims == 3:
+        return CollisionAvoidanceTracker3D(cfg, alpha=alpha, **kw).act_batch
     return CollisionAvoidanceTracker(cfg, alpha=alpha, **kw).act_batch
 
 
@@ -128,7 +130,7 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
 
     from uav_pursuit_env.render import plot_trajectories, save_animation
 
-    results = []
+    results, tracks3d = [], []
     fig, axes = plt.subplots(1, len(alphas), figsize=(6 * len(alphas), 5.5), squeeze=False)
     for ax, a in zip(axes[0], alphas):
         res = rollout(cfg, tracker_policy(cfg, a, r_th=r_th, **tracker_kw), [0], record=True)
@@ -145,12 +147,18 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
             "collisions": int(res.collisions[0]),
         }
         results.append(row)
-        plot_trajectories(res.uav_pos[:, 0], res.target_pos[:, 0], None, ax=ax,
+        if cfg.dims == 3:
+            row["largest_altitude_gap_m"] = float(np.abs(res.uav_pos[:, 0, 1, 2] - res.uav_pos[:, 0, 0, 2]).max())
+            row["closest_horizontal_distance_m"] = float(
+                np.linalg.norm(res.uav_pos[:, 0, 1, :2] - res.uav_pos[:, 0, 0, :2], axis=-1).min())
+            tracks3d.append((a, res))
+        plot_trajectories(res.uav_pos[:, 0, :, :2], res.target_pos[:, 0], None, ax=ax,
                           title=f"{tracker_label(a)}: closest distance {row['closest_distance_m']:.0f} m")
         j = min(int(round(t_fine[k] / cfg.dt)), len(res.uav_pos) - 1)
-        ax.plot(*res.uav_pos[j, 0].T, "k:", lw=1)
+        ax.plot(*res.uav_pos[j, 0, :, :2].T, "k:", lw=1)
         write_csv(out / f"trajectory_alpha{a}.csv", [
             {"t": t * cfg.dt, "uav0_x": p[0, 0], "uav0_y": p[0, 1], "uav1_x": p[1, 0], "uav1_y": p[1, 1],
+             **({"uav0_z": p[0, 2], "uav1_z": p[1, 2]} if cfg.dims == 3 else {}),
              "target_x": z[0], "target_y": z[1], "separation": d}
             for t, (p, z, d) in enumerate(zip(res.uav_pos[:, 0], res.target_pos[:, 0], sep))
         ])
@@ -160,9 +168,40 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
     fig.tight_layout()
     fig.savefig(out / "head_on.png", dpi=120)
     plt.close(fig)
+    if tracks3d:
+        _altitude_plot(tracks3d, cfg, out / "head_on_altitude.png")
     write_csv(out / "head_on.csv", results)
     (out / "head_on.json").write_text(json.dumps(results, indent=2) + "\n")
     return results
+
+
+def _altitude_plot(tracks, cfg: UAVPursuitConfig, path: Path) -> None:
+    """dims=3: altitude against time and the 3-D separation of both UAVs, per alpha."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(tracks), figsize=(6 * len(tracks), 6.5), squeeze=False, sharex=True)
+    for k, (a, res) in enumerate(tracks):
+        t = np.arange(res.uav_pos.shape[0]) * cfg.dt
+        ax = axes[0, k]
+        for i in range(2):
+            ax.plot(t, res.uav_pos[:, 0, i, 2], label=f"uav_{i}")
+        ax.axhline(cfg.z_min, color="0.6", ls=":", lw=1)
+        ax.axhline(cfg.z_max, color="0.6", ls=":", lw=1)
+        ax.set_ylabel("altitude (m)")
+        ax.set_title(f"alpha = {a}")
+        ax.legend()
+        sep = np.linalg.norm(res.uav_pos[:, 0, 1] - res.uav_pos[:, 0, 0], axis=-1)
+        hsep = np.linalg.norm(res.uav_pos[:, 0, 1, :2] - res.uav_pos[:, 0, 0, :2], axis=-1)
+        axes[1, k].plot(t, sep, label="3-D separation")
+        axes[1, k].plot(t, hsep, "--", label="horizontal separation")
+        axes[1, k].set_ylim(0, min(float(sep.max()), 1200.0))
+        axes[1, k].set_xlabel("t (s)")
+        axes[1, k].set_ylabel("m")
+        axes[1, k].legend()
+    fig.suptitle("3-D head-on: altitude and separation (step boundaries)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------ sweep

@@ -336,3 +336,105 @@ class CollisionAvoidanceTracker:
         u = self.command_body(s.reshape(-1), d.reshape(-1, 2), nb.reshape(E * N, K, 2),
                               mask.reshape(E * N, K), nbv.reshape(E * N, K, 2))
         return dyn.body_to_action(u, cfg).reshape(E, N, 2)
+
+
+# ------------------------------------------------------------------------------------------
+# dims=3
+# ------------------------------------------------------------------------------------------
+class CollisionAvoidanceTracker3D:
+    """The tracker for ``dims=3`` (docs/paper-notes.md "3-D extension").
+
+    Horizontal: the 2-D :class:`CollisionAvoidanceTracker` (same ``alpha``, ``r_th`` and
+    options) on the horizontal parts of the observation (``u*`` is the exact 3-D optimum with
+    the ground-projected cost; an intruder counts only within ``r_th`` in 3-D).
+    Vertical: with ``alpha > 0`` and ``avoid_vertical``, full vertical acceleration away from
+    an intruder (:func:`baselines.avoidance.vertical_escape`); otherwise an altitude hold
+    towards ``z_ref`` (default ``config.init_altitude``, :func:`baselines.solvers.vertical_command`).
+    Both are clipped onto the vertical interval at the horizontal command's new speed. The
+    vertical command does not enter the ground-projected worst-case cost, so vertical escape
+    costs nothing in Problem 1's budget. ``avoid_horizontal=False`` keeps ``u*`` horizontally
+    (vertical avoidance only)."""
+
+    def __init__(self, config: UAVPursuitConfig, alpha: float = 0.02, r_th: float = 1000.0,
+                 avoid_horizontal: bool = True, avoid_vertical: bool = True, z_ref: float | None = None, **kw):
+        from uav_pursuit_env import observation3d as ob3
+
+        cfg = check_config(config)
+        if cfg.dims != 3:
+            raise ConfigError("CollisionAvoidanceTracker3D needs a config with dims=3")
+        for name, val in (("avoid_horizontal", avoid_horizontal), ("avoid_vertical", avoid_vertical)):
+            if not isinstance(val, bool):
+                raise ConfigError(f"{name} must be a bool, got {val!r}")
+        self.config = cfg
+        self._ob = ob3
+        self.horizontal = CollisionAvoidanceTracker(cfg.replace(dims=2), alpha=alpha if avoid_horizontal else 0.0,
+                                                    r_th=r_th, **kw)
+        self.alpha, self.r_th = self.horizontal.alpha if avoid_horizontal else _real("alpha", alpha, 0.0, 1e9), r_th
+        self.avoid_vertical = avoid_vertical and self.alpha > 0.0
+        self.z_ref = cfg.init_altitude if z_ref is None else _real("z_ref", z_ref, cfg.z_min, cfg.z_max)
+        self.obs_dim = ob3.obs_dim(cfg)
+        self.k = cfg.k
+        self._low, self._high = (b.astype(np.float64) for b in ob3.observation_bounds(cfg))
+        self.last: dict[str, np.ndarray] = {}
+
+    def decode(self, obs):
+        """``(speed, d, nb, mask, nbv, z, vz, heading)`` from observations ``(..., D)``:
+        ``d (n, 2)`` the target's horizontal body offset, ``nb``, ``nbv`` ``(n, K, 3)``; the
+        observations are validated as in :meth:`CollisionAvoidanceTracker.decode`."""
+        ob3, cfg = self._ob, self.config
+        o = real_array(obs, "observations")
+        if o.ndim == 0 or o.shape[-1] != self.obs_dim:
+            raise InputError(f"observations must have a last dimension of {self.obs_dim}, got shape {o.shape}")
+        o = o.reshape(-1, self.obs_dim)
+        if o.shape[0] == 0 or not np.all(np.isfinite(o)):
+            raise InputError("observations must be a non-empty batch of finite values")
+        tol = SPEED_TOL * (1.0 + np.abs(self._low)), SPEED_TOL * (1.0 + np.abs(self._high))
+        if np.any(o < self._low - tol[0]) or np.any(o > self._high + tol[1]):
+            raise InputError("observations: an entry lies outside this config's observation bounds")
+        P, V = cfg.obs_pos_scale, cfg.obs_vel_scale
+        check_speeds(o[:, ob3.SPEED] * V, cfg, "observations")
+        slots = ob3.neighbor_slots(o, self.k)
+        return (o[:, ob3.SPEED] * V, o[:, 0:2] * P, slots[:, :, ob3.REL_POS] * P, slots[:, :, ob3.MASK] > 0.5,
+                slots[:, :, ob3.REL_VEL] * V, -o[:, 2] * P, -o[:, 5] * V, o[:, ob3.HEADING])
+
+    def command(self, speed, d, nb, mask, nbv, z, vz, heading) -> np.ndarray:
+        """Commands ``(n, 3)``: body-frame horizontal ``(u_long, u_lat)`` and ``u_z``."""
+        cfg = self.config
+        h = float(cfg.horizon_dt)
+        n = speed.shape[0]
+        near = mask & (np.sqrt((nb * nb).sum(-1)) <= self.r_th)  # within r_th in 3-D
+        uh = self.horizontal.command_body(speed, d, nb[..., :2], near, nbv[..., :2])
+        s1 = dyn.speed_after_xy(speed, uh[:, 0], uh[:, 1], h, self._lim())
+        vl = dyn.vlimits(cfg)
+        hold = dyn.project_vertical_z(
+            (self.z_ref - z - 2.0 * h * vz) / (h * h), z, vz, s1, h, vl
+        )
+        from .avoidance import vertical_escape
+
+        esc = vertical_escape(nb, nbv, near, heading, self.r_th) if self.avoid_vertical else np.zeros(n)
+        uz = np.where(esc != 0.0, dyn.project_vertical_z(esc * cfg.uz_max, z, vz, s1, h, vl), hold)
+        self.last = {**self.horizontal.last, "escape": esc}
+        return np.concatenate((uh, uz[:, None]), axis=-1)
+
+    def _lim(self):
+        return dyn.limits(self.config)
+
+    def act_batch(self, obs) -> np.ndarray:
+        """Normalised env actions ``(..., 3)`` for observations ``(..., D)``."""
+        o = np.asarray(obs)
+        u = self.command(*self.decode(o))
+        a = np.concatenate((dyn.body_to_action(u[:, :2], self.config), np.clip(u[:, 2:] / self.config.uz_max, -1, 1)),
+                           axis=-1)
+        return a.reshape(*o.shape[:-1], 3)
+
+    __call__ = act_batch
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """PettingZoo-style ``{agent: obs}`` -> ``{agent: action}`` (float32; ``target`` skipped)."""
+        if not isinstance(observations, Mapping):
+            raise InputError(f"act() takes a dict agent -> observation, got {type(observations).__name__}")
+        agents = [a for a in observations if a != TARGET]
+        if not agents:
+            return {}
+        acts = self.act_batch(np.stack([real_array(observations[a], f"observation of {a!r}") for a in agents]))
+        return {a: acts[i].astype(np.float32) for i, a in enumerate(agents)}

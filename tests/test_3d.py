@@ -384,3 +384,65 @@ def test_vecenv_3d_steps_resets_and_checks():
     for _ in range(3):
         _, _, done, infos = mon.step(np.zeros((4, 3)))
     assert done.all() and "episode" in infos[0]
+
+
+# ----------------------------------------------------------------------------- tracker and avoidance
+def test_tracker3d_without_intruders_is_the_exact_3d_command_and_the_env_keeps_it():
+    from baselines.tracker import CollisionAvoidanceTracker3D
+
+    cfg = CFG3.replace(n_uavs=3, evader="random_heading", uav_spawn_half_width=3000.0)
+    tr = CollisionAvoidanceTracker3D(cfg, alpha=0.02, r_th=1.0)  # nobody within 1 m: pure tracking
+    core = UAVPursuitCore(cfg, num_envs=2, seed=3)
+    obs = core.observe()
+    for _ in range(20):
+        a = tr.act_batch(obs)
+        # the same command from the true state: worst_case_command_3d (ground metric, hold init_altitude)
+        u = worst_case_command_3d(core.pos, core.vel, np.broadcast_to(core.tpos[:, None], (2, 3, 2)), cfg)
+        ub = dyn.to_body(u[..., :2], core.vel[..., :2])
+        np.testing.assert_allclose(a[..., :2], dyn.body_to_action(ub, cfg), atol=2e-4)
+        np.testing.assert_allclose(a[..., 2], u[..., 2] / cfg.uz_max, atol=2e-4)
+        obs = core.step(a).obs
+        assert np.all(core.clip < 1e-3)  # feasible: the env leaves it (float32 decoding aside)
+    assert np.all(np.abs(core.pos[..., 2] - cfg.init_altitude) < 1e-6)  # the hold keeps the altitude
+
+
+def test_vertical_escape_parts_a_head_on_and_follows_the_vertical_miss():
+    from baselines.avoidance import vertical_escape
+
+    nb = np.array([[[500.0, 0.0, 0.0]], [[500.0, 0.0, 0.0]]])
+    nbv = np.array([[[-50.0, 0.0, 0.0]], [[-50.0, 0.0, 0.0]]])
+    heading = np.array([[1.0, 0.0], [-1.0, 0.0]])  # eastbound, westbound
+    np.testing.assert_array_equal(vertical_escape(nb, nbv, np.ones((2, 1), bool), heading, 1000.0), [1.0, -1.0])
+    above = nb.copy()
+    above[:, 0, 2] = 30.0  # the intruder is higher: descend, whatever the heading
+    np.testing.assert_array_equal(vertical_escape(above, nbv, np.ones((2, 1), bool), heading, 1000.0), [-1.0, -1.0])
+    # receding, masked or beyond r_th: no escape
+    np.testing.assert_array_equal(vertical_escape(nb, -nbv, np.ones((2, 1), bool), heading, 1000.0), [0.0, 0.0])
+    np.testing.assert_array_equal(vertical_escape(nb, nbv, np.zeros((2, 1), bool), heading, 1000.0), [0.0, 0.0])
+    np.testing.assert_array_equal(vertical_escape(nb, nbv, np.ones((2, 1), bool), heading, 400.0), [0.0, 0.0])
+
+
+def test_3d_head_on_separates_vertically_and_beats_the_2d_closest_distance(tmp_path):
+    from baselines.experiments import head_on
+
+    base = {"scenario": "head_on", "n_uavs": 2, "evader": "stationary_then_dash", "max_cycles": 30}
+    r2 = head_on(UAVPursuitConfig(**base), [0.02], tmp_path / "d2", gif=False)[0]
+    r3 = head_on(UAVPursuitConfig(dims=3, **base), [0.02], tmp_path / "d3", gif=False)[0]
+    assert r3["largest_altitude_gap_m"] > 50.0
+    assert r3["closest_distance_m"] > r2["closest_distance_m"]
+    assert (tmp_path / "d3" / "head_on_altitude.png").stat().st_size > 0
+    # the tracking cost is the ground-projected one: vertical escape costs (almost) nothing
+    assert r3["tracking_cost"] == pytest.approx(r2["tracking_cost"], rel=0.05)
+
+
+def test_tracker3d_rejects_bad_input():
+    from baselines.tracker import CollisionAvoidanceTracker3D
+
+    with pytest.raises(ConfigError):
+        CollisionAvoidanceTracker3D(UAVPursuitConfig())
+    tr = CollisionAvoidanceTracker3D(CFG3)
+    with pytest.raises(InputError):
+        tr.act_batch(np.zeros((2, 7)))
+    obs = UAVPursuitCore(CFG3, seed=0).observe()
+    with pytest.raises(InputError):
+        tr.act_batch(np.where(np.arange(obs.shape[-1]) == 6, np.nan, obs))

@@ -128,7 +128,7 @@ def rollout(
     bar = _EpisodeProgress(desc, E, cfg.max_cycles) if progress else None
     for _ in range(cfg.max_cycles):
         t0 = time.perf_counter()
-        act = np.asarray(policy(obs), dtype=np.float64).reshape(E, N, 2)
+        act = np.asarray(policy(obs), dtype=np.float64).reshape(E, N, cfg.dims)  # dims=3: (body x, body y, vertical)
         t_policy += time.perf_counter() - t0
         res = core.step(act)
         returns += res.rewards * alive[:, None]
@@ -202,10 +202,11 @@ def episode_frames(cfg: UAVPursuitConfig, result: RolloutResult, episode: int = 
         raise ValueError("rollout(..., record=True) is needed for frames")
     frames = []
     T = result.uav_pos.shape[0]
-    trail = np.concatenate((result.uav_pos[:, episode], result.target_pos[:, episode, None]), axis=1)
+    pos, vel = result.uav_pos[..., :2], result.uav_vel[..., :2]  # dims=3: drawn from above
+    trail = np.concatenate((pos[:, episode], result.target_pos[:, episode, None]), axis=1)
     for t in range(0, T, every):
         frames.append(
-            render_frame(result.uav_pos[t, episode], result.uav_vel[t, episode], result.target_pos[t, episode],
+            render_frame(pos[t, episode], vel[t, episode], result.target_pos[t, episode],
                          trail[: t + 1], cfg, step=t)
         )
     return frames
