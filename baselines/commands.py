@@ -62,6 +62,10 @@ def _head_on(args, argv) -> int:
     forced = {"scenario": "head_on", "n_uavs": 2, **({"dims": args.dims} if args.dims is not None else {})}
     cfg = env_config_from_args(args, defaults=HEAD_ON_DEFAULTS, forced=forced, forced_by="head-on (paper Fig. 2)")
     kw = _avoidance_kw(args)
+    if args.vertical_only:
+        if cfg.dims != 3:
+            raise InputError("--vertical-only needs --dims 3")
+        kw["avoid_horizontal"] = False
     _check_tracker(cfg, args.alpha, r_th=args.r_th, **kw)
     out = prepare_out(args.out, env=cfg, alphas=args.alpha, r_th=args.r_th, **kw)
     rows = head_on(cfg, args.alpha, out, r_th=args.r_th, gif=not args.no_gif, every=args.every, **kw)
@@ -69,8 +73,8 @@ def _head_on(args, argv) -> int:
         cost = cost_in_unit(r["tracking_cost"])
         print(f"{tracker_label(r['alpha']):<16} closest distance {r['closest_distance_m']:7.1f} m "
               f"(at t = {r['time_of_closest_s']:.0f} s), tracking cost {cost:.2f} {COST_UNIT}"
-              + (f", closest horizontal {r['closest_horizontal_distance_m']:.1f} m, largest altitude gap "
-                 f"{r['largest_altitude_gap_m']:.1f} m" if cfg.dims == 3 else ""))
+              + (f", closest horizontal (step boundaries) {r['closest_horizontal_sampled_m']:.1f} m, "
+                 f"largest altitude gap {r['largest_altitude_gap_m']:.1f} m" if cfg.dims == 3 else ""))
     print(f"paper: closest distance about 200 m for {tracker_label(0.02)}")
     print(f"wrote {out}/head_on.png, head_on.json, head_on.csv, trajectory_*.csv" + ("" if args.no_gif else ", *.gif"))
     return 0
@@ -160,6 +164,8 @@ def add_subcommands(sub) -> None:
     p.add_argument("--dims", type=int, choices=(2, 3), default=None,
                    help="2 (the paper) or 3: the UAVs also fly a vertical channel and the tracker escapes vertically "
                         "(docs/paper-notes.md '3-D extension'); the same as --set dims=3")
+    p.add_argument("--vertical-only", action="store_true",
+                   help="dims=3: avoid by the vertical escape alone (the horizontal command stays u*)")
     add_avoidance_args(p)
     p.add_argument("--out", type=out_dir, default=Path("results/head_on"), help="output folder")
     p.set_defaults(func=_head_on)

@@ -149,7 +149,7 @@ def head_on(cfg: UAVPursuitConfig, alphas, out: Path, r_th: float = 1000.0, gif:
         results.append(row)
         if cfg.dims == 3:
             row["largest_altitude_gap_m"] = float(np.abs(res.uav_pos[:, 0, 1, 2] - res.uav_pos[:, 0, 0, 2]).max())
-            row["closest_horizontal_distance_m"] = float(
+            row["closest_horizontal_sampled_m"] = float(
                 np.linalg.norm(res.uav_pos[:, 0, 1, :2] - res.uav_pos[:, 0, 0, :2], axis=-1).min())
             tracks3d.append((a, res))
         plot_trajectories(res.uav_pos[:, 0, :, :2], res.target_pos[:, 0], None, ax=ax,
