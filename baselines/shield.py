@@ -126,7 +126,7 @@ from numba import njit
 
 from uav_pursuit_env import dynamics as dyn
 from uav_pursuit_env.closest import closest_approach_sq
-from uav_pursuit_env.config import UAVPursuitConfig
+from uav_pursuit_env.config import UAVPursuitConfig, require_planar
 from uav_pursuit_env.dynamics import (
     action_to_body_xy,
     integrate_xy,
@@ -683,6 +683,7 @@ class SafetyShield:
         self.config = cfg = config if config is not None else UAVPursuitConfig()
         if not isinstance(cfg, UAVPursuitConfig):
             raise ConfigError(f"config must be a UAVPursuitConfig, got {type(cfg).__name__}")
+        require_planar(cfg, "SafetyShield")
         if filter not in FILTERS:
             raise ConfigError(f"filter must be one of {FILTERS}, got {filter!r}")
         self.filter = filter

@@ -136,6 +136,8 @@ class CollisionAvoidanceTracker:
         budget: str = DEFAULT_BUDGET,
     ):
         self.config = cfg = check_config(config if config is not None else UAVPursuitConfig())
+        if cfg.dims != 2:
+            raise ConfigError("dims: CollisionAvoidanceTracker is planar; use CollisionAvoidanceTracker3D for dims=3")
         check_solver(solver)
         alpha = _real("alpha", alpha, 0.0, 1e9)
         r_th = _real("r_th", r_th, 0.0, MAX_LENGTH)

@@ -446,3 +446,17 @@ def test_tracker3d_rejects_bad_input():
     obs = UAVPursuitCore(CFG3, seed=0).observe()
     with pytest.raises(InputError):
         tr.act_batch(np.where(np.arange(obs.shape[-1]) == 6, np.nan, obs))
+
+
+def test_planar_only_components_reject_dims3_clearly():
+    from baselines.shield import SafetyShield
+    from baselines.tracker import CollisionAvoidanceTracker
+    from uav_pursuit_env.gym_env import UAVTrackEnv
+    from uav_pursuit_env.gym_vector import UAVPursuitVectorEnv
+    from uav_pursuit_env.safety import certificates_for_episodes
+
+    for make in (lambda: UAVTrackEnv(dims=3, n_uavs=1), lambda: UAVPursuitVectorEnv(dims=3),
+                 lambda: CollisionAvoidanceTracker(CFG3), lambda: SafetyShield(lambda o: o, CFG3),
+                 lambda: certificates_for_episodes(CFG3, [0])):
+        with pytest.raises(ConfigError, match="dims"):
+            make()

@@ -402,6 +402,15 @@ def resolve_config(config: UAVPursuitConfig | dict | None = None, **overrides: A
     raise ConfigTypeError(f"config must be a UAVPursuitConfig, a dict or None, not {type(config)}")
 
 
+def require_planar(cfg: UAVPursuitConfig, what: str) -> None:
+    """Raise :class:`ConfigError` if ``cfg.dims != 2``: ``what`` is planar only."""
+    if cfg.dims != 2:
+        raise ConfigError(
+            f"dims: {what} supports dims=2 only; dims=3 runs in the PettingZoo env, the batched core, the SB3 VecEnv "
+            "and baselines.tracker.CollisionAvoidanceTracker3D"
+        )
+
+
 _FIELD_SET = frozenset(UAVPursuitConfig.field_names())
 
 

@@ -51,7 +51,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .actions import UAV_ACTIONS, action_space, decode
-from .config import UAVPursuitConfig, resolve_config
+from .config import UAVPursuitConfig, require_planar, resolve_config
 from .errors import ConfigError, InputError
 from .inputs import real_array, state_option
 from .observation import observation_space
@@ -109,6 +109,7 @@ class UAVTrackEnv(SingleEnvRendering, gym.Env):
 
     def __init__(self, config: UAVPursuitConfig | dict | None = None, render_mode: str | None = None, **overrides):
         self.config = cfg = single_uav_config(config, **overrides)
+        require_planar(cfg, "UAVTrackEnv")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode

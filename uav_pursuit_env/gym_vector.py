@@ -49,7 +49,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .actions import TARGET_ACTIONS, UAV_ACTIONS, action_space, decode
-from .config import UAVPursuitConfig, resolve_config
+from .config import UAVPursuitConfig, require_planar, resolve_config
 from .core import UAVPursuitCore
 from .errors import ConfigError, InputError
 from .gym_env import uav_observation_space
@@ -79,6 +79,7 @@ class UAVPursuitVectorEnv(VectorEnv):
         if cfg.agent_target and target_policy is None:
             raise ConfigError("evader: 'agent' needs a target_policy(obs) -> actions callable")
         self.target_policy = target_policy
+        require_planar(cfg, "UAVPursuitVectorEnv")
         self.core = UAVPursuitCore(cfg, num_envs=num_envs, seed=seed)
         self._first_seed = seed  # the first reset() without a seed uses it (as reset(seed=seed))
         self.n_envs, self.n_uavs = self.core.E, self.core.N

@@ -95,7 +95,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import UAVPursuitConfig, resolve_config
+from .config import UAVPursuitConfig, require_planar, resolve_config
 from .core import UAVPursuitCore
 from .errors import InputError
 
@@ -397,6 +397,7 @@ def _sim_config(cfg: UAVPursuitConfig) -> UAVPursuitConfig:
     """The certificate's simulation config: the same UAV dynamics and collision test; no
     target dependence (stationary), no termination, no neighbour observations or separation
     reward (neither changes a UAV's motion)."""
+    require_planar(cfg, "the avoidability certificate")
     return cfg.replace(
         evader="stationary", terminate_on_collision=False, k_neighbors=0, safety_distance=0.0, scenario="random"
     )
@@ -1188,6 +1189,7 @@ def certificates_for_episodes(
     the run's output folder) when valid there; else computed (:func:`certify_suite`) and
     written to ``cache`` if given. The second value says which, for the report."""
     cfg = resolve_config(config)
+    require_planar(cfg, "the avoidability certificate")
     seeds = _check_seeds(seeds)
     if stored is not None:
         got = read_certificates(stored, cfg, seeds)

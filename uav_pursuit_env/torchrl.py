@@ -69,7 +69,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .actions import TARGET_ACTIONS, UAV_ACTIONS, decode
-from .config import UAVPursuitConfig, resolve_config
+from .config import UAVPursuitConfig, require_planar, resolve_config
 from .core import UAVPursuitCore, state_dim, target_obs_dim
 from .errors import InputError
 from .gym_env import uav_observation_space
@@ -112,6 +112,7 @@ class UAVPursuitTorchRLEnv(EnvBase):
         **overrides: Any,
     ):
         cfg = resolve_config(config, **overrides)
+        require_planar(cfg, "the TorchRL env")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise InputError(f"num_envs must be a positive int, got {num_envs!r}")
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
