@@ -460,3 +460,19 @@ def test_planar_only_components_reject_dims3_clearly():
                  lambda: certificates_for_episodes(CFG3, [0])):
         with pytest.raises(ConfigError, match="dims"):
             make()
+
+
+def test_head_on_cli_dims3_and_vertical_only(tmp_path, capsys):
+    import json
+
+    from uav_pursuit_cli.main import main
+
+    out = tmp_path / "ho3"
+    assert main(["head-on", "--dims", "3", "--vertical-only", "--no-gif", "--alpha", "0.02", "--set", "max_cycles=12",
+                 "--out", str(out)]) == 0
+    row = json.loads((out / "head_on.json").read_text())[0]
+    assert row["largest_altitude_gap_m"] > 0.0 and (out / "head_on_altitude.png").exists()
+    assert json.loads((out / "config.json").read_text())["env"]["dims"] == 3
+    assert "largest altitude gap" in capsys.readouterr().out
+    assert main(["head-on", "--vertical-only", "--no-gif", "--out", str(tmp_path / "x")]) != 0
+    assert "--vertical-only needs --dims 3" in capsys.readouterr().err
