@@ -11,6 +11,7 @@ from uav_pursuit_env.cli_args import (
     env_config_from_args,
     env_config_from_mapping,
     finite_float,
+    int_range,
     out_dir,
     positive_int,
     prepare_out,
@@ -161,7 +162,7 @@ def add_subcommands(sub) -> None:
     common(p, [0.0, 0.02])
     p.add_argument("--every", type=positive_int, default=1, help="keep every n-th frame of the GIF")
     p.add_argument("--no-gif", action="store_true", help="skip the GIFs")
-    p.add_argument("--dims", type=int, choices=(2, 3), default=None,
+    p.add_argument("--dims", type=int_range(2, 3), default=None, metavar="{2,3}",
                    help="2 (the paper) or 3: the UAVs also fly a vertical channel and the tracker escapes vertically "
                         "(docs/paper-notes.md '3-D extension'); the same as --set dims=3")
     p.add_argument("--vertical-only", action="store_true",

@@ -116,6 +116,8 @@ _IRRELEVANT_FIELDS = frozenset(
         "terminate_on_collision", "obs_pos_scale", "obs_vel_scale", "render_size", "render_view",
         "separation_substeps",  # no longer used: the in-step minimum is exact
         "continuous_actions",  # how actions are encoded, not what the dynamics allow
+        # the 3-D fields: certificates are planar (dims=3 is rejected), where these are unused
+        "dims", "z_min", "z_max", "climb_rate_max", "descent_rate_max", "gamma_max", "uz_max", "init_altitude",
     }
 )
 
