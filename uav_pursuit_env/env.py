@@ -182,6 +182,7 @@ class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
             raise InputError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.core = UAVPursuitCore(cfg, num_envs=1)
+        self._uav_action_shape = (self.core.DIMS,)  # dims=3: (body x, body y, vertical)
         self.uav_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
         self.possible_agents = self.uav_agents + ([TARGET] if cfg.agent_target else [])
         self.agents: list[str] = []
@@ -257,7 +258,7 @@ class UAVPursuitParallelEnv(SingleEnvRendering, ParallelEnv):
             table = act_sets.TARGET_ACTIONS if agent == TARGET else act_sets.UAV_ACTIONS
             return act_sets.decode(act, table, shape=(), what=f"action of {agent!r}")
         x = real_array(act, f"action of {agent!r}")
-        shape = (2,) if agent == TARGET else (self.core.DIMS,)  # dims=3: (body x, body y, vertical)
+        shape = (2,) if agent == TARGET else self._uav_action_shape
         if x.shape != shape:
             raise InputError(f"action of {agent!r} must have shape {shape}, got {x.shape}")
         if not np.all(np.isfinite(x)):

@@ -168,7 +168,8 @@ class SingleEnvRendering:
     def _positions(self) -> np.ndarray:
         """UAV positions and the target's, ``(N + 1, 2)``: one entry of the trail (dims=3: the
         ground projection; the frame is drawn from above)."""
-        return np.concatenate((self.core.pos[0, :, :2], self.core.tpos[0][None]), axis=0).copy()
+        p = self.core.pos[0]
+        return np.concatenate((p if p.shape[1] == 2 else p[:, :2], self.core.tpos[0][None]), axis=0).copy()
 
     def render(self):
         if self.render_mode is None:
