@@ -48,6 +48,7 @@ EXTRA = {
     "--alpha": ["-1"],
     "--repeats": ["0"],
     "--reduction-factor": ["0.5"],  # "1" passes the type; tune itself rejects it (tests/test_tune.py)
+    "--dims": ["1", "4"],
 }
 
 
