@@ -345,7 +345,7 @@ def test_checkpoints_and_ctrl_c_without_ray(tmp_path, capfd, monkeypatch):
         return R.Trainer(plan, algo, {"agent_steps": 0, "env_steps": 0, "iteration": 0}), plan
 
     monkeypatch.setattr(R, "build", fake_build)
-    monkeypatch.setattr(R, "ray_session", lambda n: contextlib.nullcontext())
+    monkeypatch.setattr(R, "ray_session", lambda n, address=None: contextlib.nullcontext())
     box["interrupt"] = True
     hp = tmp_path / "hp.yaml"
     hp.write_text("algo: rllib-ppo\ntrain_batch_size: 50\nminibatch_size: 50\nenv: {max_cycles: 20}\n")

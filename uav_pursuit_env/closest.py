@@ -27,105 +27,21 @@ NEWTON_MAX_ITER = 100
 so 100 halvings of the bracket exhaust float64; typically 3-6 iterations are used)."""
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _f(Ax, Ay, Bx, By, Cx, Cy, t):  # pragma: no cover - compiled
-    """``|A + B t + C t^2|^2``."""
-    dx = Ax + t * (Bx + t * Cx)
-    dy = Ay + t * (By + t * Cy)
-    return dx * dx + dy * dy
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _g(Ax, Ay, Bx, By, Cx, Cy, t):  # pragma: no cover - compiled
-    """``d(t) . d'(t)`` = ``f'(t) / 2``."""
-    dx = Ax + t * (Bx + t * Cx)
-    dy = Ay + t * (By + t * Cy)
-    return dx * (Bx + 2.0 * t * Cx) + dy * (By + 2.0 * t * Cy)
-
-
-@njit(cache=True, error_model="numpy")
-def _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, lo, hi, glo, ghi):  # pragma: no cover - compiled
-    """Minimum of ``f`` at the root of ``g`` in ``(lo, hi)`` where ``g`` rises from
-    ``glo < 0`` to ``ghi > 0`` (``g' = qa t^2 + qb t + qc``); ``inf`` without such a root."""
-    if not (glo < 0.0 and ghi > 0.0):
-        return np.inf
-    t = lo - glo * (hi - lo) / (ghi - glo)  # regula falsi start, inside the bracket
-    if not (lo < t < hi):
-        t = 0.5 * (lo + hi)
-    tol = 4e-16 * max(abs(lo), abs(hi))
-    for _ in range(NEWTON_MAX_ITER):
-        gt = _g(Ax, Ay, Bx, By, Cx, Cy, t)
-        if gt == 0.0:
-            break
-        if gt < 0.0:
-            lo = t
-        else:
-            hi = t
-        dg = qa * t * t + qb * t + qc
-        tn = t - gt / dg if dg > 0.0 else 0.5 * (lo + hi)
-        if not (lo < tn < hi):
-            tn = 0.5 * (lo + hi)
-        if abs(tn - t) <= tol or hi - lo <= tol:
-            t = tn
-            break
-        t = tn
-    return _f(Ax, Ay, Bx, By, Cx, Cy, t)
-
-
 @njit(cache=True, error_model="numpy")
 def closest_approach_sq(Ax, Ay, Bx, By, Cx, Cy, h):  # pragma: no cover - compiled
-    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` (see the module docstring)."""
-    best = min(_f(Ax, Ay, Bx, By, Cx, Cy, 0.0), _f(Ax, Ay, Bx, By, Cx, Cy, h))
-    # f''(t) / 2 = qa t^2 + qb t + qc; its roots in (0, h) cut [0, h] into monotone pieces of f'
-    qa = 6.0 * (Cx * Cx + Cy * Cy)
-    qb = 6.0 * (Bx * Cx + By * Cy)
-    qc = Bx * Bx + By * By + 2.0 * (Ax * Cx + Ay * Cy)
-    r1, r2 = h, h  # cuts inside (0, h), ascending; h where there is none
-    if qa == 0.0:
-        if qb != 0.0:
-            r = -qc / qb
-            if 0.0 < r < h:
-                r1 = r
-    else:
-        disc = qb * qb - 4.0 * qa * qc
-        if disc > 0.0:
-            q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
-            ra = q / qa
-            rb = qc / q if q != 0.0 else h
-            if ra > rb:
-                ra, rb = rb, ra
-            if 0.0 < ra < h:
-                r1 = ra
-                if 0.0 < rb < h:
-                    r2 = rb
-            elif 0.0 < rb < h:
-                r1 = rb
-    g0 = _g(Ax, Ay, Bx, By, Cx, Cy, 0.0)
-    gh = _g(Ax, Ay, Bx, By, Cx, Cy, h)
-    if r1 < h:
-        g1 = _g(Ax, Ay, Bx, By, Cx, Cy, r1)
-        best = min(best, _f(Ax, Ay, Bx, By, Cx, Cy, r1))
-        best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, 0.0, r1, g0, g1))
-        if r2 < h:
-            g2 = _g(Ax, Ay, Bx, By, Cx, Cy, r2)
-            best = min(best, _f(Ax, Ay, Bx, By, Cx, Cy, r2))
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r1, r2, g1, g2))
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r2, h, g2, gh))
-        else:
-            best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, r1, h, g1, gh))
-    else:
-        best = min(best, _piece_min(Ax, Ay, Bx, By, Cx, Cy, qa, qb, qc, 0.0, h, g0, gh))
-    return best
+    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` for 2-vectors (see the module
+    docstring): :func:`closest_approach_sq3` with zero third components, which is the same
+    arithmetic to the bit (every added term is an exact ``+ 0.0``)."""
+    return closest_approach_sq3(Ax, Ay, 0.0, Bx, By, 0.0, Cx, Cy, 0.0, h)
 
 
 # ------------------------------------------------------------------------------------------
-# three dimensions (dims=3): the same quartic with a third component. The method above never
-# used the dimension except through the dot products |d|^2, d.d', |C|^2, B.C, |B|^2 + 2 A.C, so
-# it carries over unchanged; these are the three-component versions (the 2-D kernel keeps its
-# own copy so its bits cannot change).
+# The method never uses the dimension except through the dot products |d|^2, d.d', |C|^2,
+# B.C and |B|^2 + 2 A.C, so one three-component implementation serves dims=2 and dims=3.
 # ------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy", inline="always")
 def _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
+    """``|A + B t + C t^2|^2``."""
     dx = Ax + t * (Bx + t * Cx)
     dy = Ay + t * (By + t * Cy)
     dz = Az + t * (Bz + t * Cz)
@@ -134,6 +50,7 @@ def _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
+    """``d(t) . d'(t)`` = ``f'(t) / 2``."""
     dx = Ax + t * (Bx + t * Cx)
     dy = Ay + t * (By + t * Cy)
     dz = Az + t * (Bz + t * Cz)
@@ -142,7 +59,8 @@ def _g3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, t):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, lo, hi, glo, ghi):  # pragma: no cover - compiled
-    """:func:`_piece_min` in three dimensions."""
+    """``f`` at the root of ``f'`` in ``(lo, hi)``, where ``f'`` rises from ``glo < 0`` to
+    ``ghi > 0`` (monotone there), by safeguarded Newton; ``inf`` if there is no sign change."""
     if not (glo < 0.0 and ghi > 0.0):
         return np.inf
     t = lo - glo * (hi - lo) / (ghi - glo)
@@ -170,8 +88,8 @@ def _piece_min3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, qa, qb, qc, lo, hi, glo, ghi
 
 @njit(cache=True, error_model="numpy")
 def closest_approach_sq3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h):  # pragma: no cover - compiled
-    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` for 3-vectors (the method of
-    :func:`closest_approach_sq`)."""
+    """``min over t in [0, h]`` of ``|A + B t + C t^2|^2`` for 3-vectors (the method of the
+    module docstring)."""
     best = min(_f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, 0.0), _f3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h))
     qa = 6.0 * (Cx * Cx + Cy * Cy + Cz * Cz)
     qb = 6.0 * (Bx * Cx + By * Cy + Bz * Cz)
