@@ -63,7 +63,7 @@ from uav_pursuit_env.cli_args import MAX_SEED, env_config_from_args, env_config_
 from uav_pursuit_env.errors import ConfigError, InputError
 
 from .algos import RLLIB_ALGOS
-from .runs import atomic_write, busy_error, lock_holder, read_run_config, run_lock, write_json
+from .runs import atomic_write, read_run_config, run_lock, write_json
 
 #: The algorithm name of this route (``--algo``, a hyperparameter file's ``algo:``).
 ALGO = "rllib-ppo"
@@ -414,24 +414,10 @@ def _plan_new(args: argparse.Namespace, command: str):
 
 
 def _plan_resume(args: argparse.Namespace, command: str):
-    from .train import _NEW_RUN_FLAGS, RunPlan, _read_info
+    from .train import RunPlan, _read_info, open_resume
 
-    run_dir = Path(args.resume)
-    given = [flag for flag, dest in _NEW_RUN_FLAGS if _given(getattr(args, dest, None))]
-    if given:
-        raise InputError(
-            f"--resume continues {run_dir} with its saved settings; {', '.join(given)} cannot change them "
-            "(only --total-timesteps, --checkpoint-freq, --num-env-runners, --threads and --no-progress apply)"
-        )
-    if not run_dir.is_dir():
-        raise InputError(f"cannot resume: run folder {run_dir} does not exist")
-    if (holder := lock_holder(run_dir)) is not None:
-        raise busy_error(run_dir, holder)
+    run_dir, resolved = open_resume(args, "--total-timesteps, --checkpoint-freq, --num-env-runners")
     cfg_path = run_dir / "config.yaml"
-    try:
-        resolved = read_run_config(cfg_path, require=("env", "hyperparams", "seed"))
-    except InputError as exc:
-        raise InputError(f"cannot resume: {exc}") from None
     try:
         saved = resolved["hyperparams"]
         if not isinstance(saved, dict):

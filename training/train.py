@@ -643,23 +643,31 @@ def _given(value: Any) -> bool:
     return value is not None and value is not False and value != []
 
 
-def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
+def open_resume(args: argparse.Namespace, allowed: str = "--total-timesteps, --checkpoint-freq") -> tuple[Path, dict]:
+    """The checks of every route's ``--resume`` (SB3 here, RLlib in :mod:`training.rllib`)
+    before it reads the run: no new-run flag given, the folder exists and nobody trains in
+    it; returns the folder and its resolved ``config.yaml``. ``allowed``: the route's flags
+    that may change on a resume (besides ``--threads`` and ``--no-progress``)."""
     run_dir = Path(args.resume)
     given = [flag for flag, dest in _NEW_RUN_FLAGS if _given(getattr(args, dest, None))]
     if given:
         raise InputError(
             f"--resume continues {run_dir} with its saved settings; {', '.join(given)} cannot change them "
-            "(only --total-timesteps, --checkpoint-freq, --threads and --no-progress apply)"
+            f"(only {allowed}, --threads and --no-progress apply)"
         )
     if not run_dir.is_dir():
         raise InputError(f"cannot resume: run folder {run_dir} does not exist")
     if (holder := lock_holder(run_dir)) is not None:
         raise busy_error(run_dir, holder)
-    cfg_path = run_dir / "config.yaml"
     try:
-        resolved = read_run_config(cfg_path, require=("env", "hyperparams", "seed"))
+        return run_dir, read_run_config(run_dir / "config.yaml", require=("env", "hyperparams", "seed"))
     except InputError as exc:
         raise InputError(f"cannot resume: {exc}") from None
+
+
+def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
+    run_dir, resolved = open_resume(args)
+    cfg_path = run_dir / "config.yaml"
     saved = resolved["hyperparams"]
     try:
         if not isinstance(saved, dict):
