@@ -693,7 +693,7 @@ def run(args: argparse.Namespace, command: str) -> Path:
     checkpoints, final model."""
     import torch
 
-    from .train import TrainingInterrupted, _check_new_folder, _remove_run, write_config
+    from .train import TrainingInterrupted, claim_folder, clear_folder, note_skipped, write_config
 
     torch.set_num_threads(max(1, int(args.threads)))
     plan = plan_run(args, command)
@@ -709,22 +709,13 @@ def run(args: argparse.Namespace, command: str) -> Path:
         try:
             if plan.resume:
                 steps, used = plan.checkpoint
-                if plan.skipped:
-                    print(f"note: skipped {len(plan.skipped)} newer checkpoint(s) that cannot be used: "
-                          + "; ".join(f"{p.name} ({why})" for p, why in plan.skipped), file=sys.stderr)
+                note_skipped(plan)
                 print(f"resuming {plan.run_dir} from {used.name} at {steps} agent-steps (iteration {tr.iteration})")
             try:
                 with run_lock(plan.run_dir, command), _iteration_guard() as guard:
-                    if plan.resume:
-                        if rllib_checkpoints(plan.run_dir)[:1] != list(plan.candidates[:1]):
-                            raise InputError(f"{plan.run_dir} changed while its checkpoint was loading; try again")
-                    else:
-                        _check_new_folder(plan.run_dir, plan.overwrite, probe_lock=False)
+                    claim_folder(plan, rllib_checkpoints)
                     with guard.saving():
-                        if plan.overwrite:
-                            _remove_run(plan.run_dir)
-                        for p, _ in plan.skipped:
-                            os.replace(p, p.with_name(p.name + ".corrupt"))
+                        clear_folder(plan)
                         if plan.resume:
                             _trim_metrics(plan.run_dir, tr.iteration)
                         write_config(plan)
@@ -819,10 +810,9 @@ class RLlibPolicy:
     @property
     def env_config(self):
         """The env config the model was trained on (``None`` if unknown)."""
-        env = self.run_config.get("env")
-        if not env:
-            return None
-        return env_config_from_mapping(env, f"env config {self.name} was trained with")
+        from .policy import trained_env_config
+
+        return trained_env_config(self.run_config, self.name)
 
     def raw(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic actions for ``obs (..., D)``."""

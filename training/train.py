@@ -980,6 +980,34 @@ def _finished(model, plan: RunPlan) -> bool:
     ).is_file()
 
 
+def note_skipped(plan) -> None:
+    """Say which newer checkpoints a resume skips (unreadable or inconsistent ones)."""
+    if plan.skipped:
+        print(f"note: skipped {len(plan.skipped)} newer checkpoint(s) that cannot be used: "
+              + "; ".join(f"{p.name} ({why})" for p, why in plan.skipped), file=sys.stderr)
+
+
+def claim_folder(plan, newest) -> None:
+    """Inside the run lock, before anything is written: a resume's checkpoint is still the
+    newest (``newest(run_dir)``: the route's checkpoint list, newest first), a new run's
+    folder is still new (or ``--overwrite``). Shared by the SB3 and RLlib routes."""
+    if plan.resume:
+        if newest(plan.run_dir)[:1] != list(plan.candidates[:1]):
+            raise InputError(f"{plan.run_dir} changed while its checkpoint was loading; try again")
+    else:
+        _check_new_folder(plan.run_dir, plan.overwrite, probe_lock=False)
+
+
+def clear_folder(plan) -> None:
+    """Inside the run lock, while saving is guarded: remove the run ``--overwrite`` replaces
+    and set the skipped checkpoints aside (``*.corrupt``: out of the way of later resumes,
+    kept for inspection)."""
+    if plan.overwrite:
+        _remove_run(plan.run_dir)
+    for p, _ in plan.skipped:
+        os.replace(p, p.with_name(p.name + ".corrupt"))
+
+
 def run(args: argparse.Namespace, command: str, callbacks: tuple = ()) -> Path:
     """Train (or resume) and return the run folder; ``command`` is recorded with the run.
     ``callbacks``: further SB3 callbacks for :func:`learn`. An RLlib run (``--algo
@@ -998,9 +1026,7 @@ def run(args: argparse.Namespace, command: str, callbacks: tuple = ()) -> Path:
     model, plan = build_model(plan)
     if plan.resume:
         steps, used = plan.checkpoint
-        if plan.skipped:
-            print(f"note: skipped {len(plan.skipped)} newer checkpoint(s) that cannot be used: "
-                  + "; ".join(f"{p.name} ({why})" for p, why in plan.skipped), file=sys.stderr)
+        note_skipped(plan)
         if _finished(model, plan):
             target = plan.hyperparams["n_timesteps"]
             print(f"{plan.run_dir} is finished: {steps} agent-steps trained (target {target}); nothing to do. "
@@ -1010,16 +1036,9 @@ def run(args: argparse.Namespace, command: str, callbacks: tuple = ()) -> Path:
     created = not plan.run_dir.exists()
     try:
         with run_lock(plan.run_dir, command), _Interrupts() as guard:
-            if plan.resume:
-                if checkpoints(plan.run_dir)[:1] != list(plan.candidates[:1]):
-                    raise InputError(f"{plan.run_dir} changed while its checkpoint was loading; try again")
-            else:
-                _check_new_folder(plan.run_dir, plan.overwrite, probe_lock=False)
+            claim_folder(plan, checkpoints)
             with guard.saving():
-                if plan.overwrite:
-                    _remove_run(plan.run_dir)
-                for p, _ in plan.skipped:  # out of the way of later resumes; kept for inspection
-                    os.replace(p, p.with_name(p.name + ".corrupt"))
+                clear_folder(plan)
                 write_config(plan)
             seg = learn(model, plan, progress=not args.no_progress, guard=guard, callbacks=tuple(callbacks))
             with guard.saving():
