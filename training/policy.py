@@ -145,6 +145,17 @@ def resolve_model_path(path: str | Path) -> tuple[Path, Path | None, Path]:
     return model, (vn if vn.is_file() else None), folder
 
 
+def trained_env_config(run_config: dict, name: str):
+    """The env config a model named ``name`` was trained on, from its run's resolved config
+    (``None`` if that has no env section); used by SB3 and RLlib policies alike."""
+    from uav_pursuit_env.cli_args import env_config_from_mapping
+
+    env = run_config.get("env")
+    if not env:
+        return None
+    return env_config_from_mapping(env, f"env config {name} was trained with")
+
+
 class LearnedPolicy:
     """Deterministic SB3 policy mapping observations ``(..., D)`` to actions ``(..., 2)``.
 
@@ -195,12 +206,7 @@ class LearnedPolicy:
     @property
     def env_config(self):
         """The env config the model was trained on (``None`` if unknown)."""
-        from uav_pursuit_env.cli_args import env_config_from_mapping
-
-        env = self.run_config.get("env")
-        if not env:
-            return None
-        return env_config_from_mapping(env, f"env config {self.name} was trained with")
+        return trained_env_config(self.run_config, self.name)
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_mean is None:
