@@ -43,7 +43,8 @@ def add_subcommands(sub) -> None:
 
     p = sub.add_parser("train", help="train a shared UAV policy with SB3 (PPO or SAC) or RLlib (rllib-ppo)",
                        description="Train a policy shared by all UAVs with Stable-Baselines3 on the native "
-                                   "batched VecEnv (or RLlib's PPO with --algo rllib-ppo), or --resume a run.", epilog=TRAIN_EPILOG)
+                                   "batched VecEnv (or RLlib's PPO with --algo rllib-ppo), or --resume a run.",
+                       epilog=TRAIN_EPILOG)
     add_train_args(p)
     p.set_defaults(func=_train)
 
