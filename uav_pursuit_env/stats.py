@@ -220,11 +220,18 @@ def bootstrap_mean(x, level: float = 0.95, n_boot: int = 10000, method: str = "b
     if _infinite([a], ["x"]):
         v = float(a[0])
         return Interval(v, v, v, level, n, "degenerate", 0, "every value is infinite")
-    theta = float(a.mean())
+    return _mean_interval(a, level, n_boot, method, seed, "one observation: no interval")
+
+
+def _mean_interval(v: np.ndarray, level: float, n_boot: int, method: str, seed, single: str) -> Interval:
+    """The mean of the finite sample ``v`` with its bootstrap interval (jackknife for BCa);
+    ``single``: the note when ``v`` has one value."""
+    n = v.size
+    theta = float(v.mean())
     if n < 2:
-        return Interval(theta, math.nan, math.nan, level, n, "none", 0, "one observation: no interval")
-    boot = _resample_sums(a[:, None], n_boot, _rng(seed))[:, 0] / n
-    jack = (a.sum() - a) / (n - 1)
+        return Interval(theta, math.nan, math.nan, level, n, "none", 0, single)
+    boot = _resample_sums(v[:, None], n_boot, _rng(seed))[:, 0] / n
+    jack = (v.sum() - v) / (n - 1)
     return _interval(theta, boot, jack, level, method, n, n_boot)
 
 
@@ -243,13 +250,7 @@ def paired_difference(x, y, level: float = 0.95, n_boot: int = 10000, method: st
     if _infinite([a, b], ["x", "y"]):
         return Interval(math.nan, math.nan, math.nan, level, n, "undefined", 0,
                         "x and y are both infinite (e.g. the min separation of one UAV): no difference")
-    d = a - b
-    theta = float(d.mean())
-    if n < 2:
-        return Interval(theta, math.nan, math.nan, level, n, "none", 0, "one pair: no interval")
-    boot = _resample_sums(d[:, None], n_boot, _rng(seed))[:, 0] / n
-    jack = (d.sum() - d) / (n - 1)
-    return _interval(theta, boot, jack, level, method, n, n_boot)
+    return _mean_interval(a - b, level, n_boot, method, seed, "one pair: no interval")
 
 
 def paired_ratio(x, y, level: float = 0.95, n_boot: int = 10000, method: str = "bca", seed=0) -> Interval:
