@@ -221,6 +221,21 @@ def tracking_rewards(e, step_cost, prm, out, target_reward):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def record_pair(dmin, i, j, ms, thr, floor, collision_distance, n_hit, hit):  # pragma: no cover - compiled
+    """Pair ``(i, j)``'s in-step minimum ``dmin`` into the env's running minimum ``ms``, the
+    pruning threshold ``thr = max(ms, floor)`` and the collisions (``n_hit``, the flags
+    ``hit``); returns the new ``(ms, thr, n_hit)``. Every pair scan (grid, all pairs, 3-D) uses it."""
+    if dmin < ms:
+        ms = dmin
+        thr = max(ms, floor)
+    if dmin < collision_distance:
+        n_hit += 1
+        hit[i] = 1
+        hit[j] = 1
+    return ms, thr, n_hit
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr):  # pragma: no cover - compiled
     """The exact in-step minimum separation of UAVs ``i`` and ``j`` (offset ``A = y_j -
     y_i``), or ``NOT_CHECKED`` when they provably stay farther than ``thr``."""
@@ -292,13 +307,7 @@ def separation(e, pos, vel, ux, uy, prm, use_grid, min_sep, out, hit, gf, gi, pe
                 dmin = _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr)
                 if dmin == NOT_CHECKED:
                     continue
-                if dmin < ms:
-                    ms = dmin
-                    thr = max(ms, floor)
-                if dmin < collision_distance:
-                    n_hit += 1
-                    hit[i] = 1
-                    hit[j] = 1
+                ms, thr, n_hit = record_pair(dmin, i, j, ms, thr, floor, collision_distance, n_hit, hit)
                 p = max(1.0 - dmin * inv_safety, 0.0)
                 if penalise and p > 0.0:
                     pen_j[npen] = j
@@ -323,13 +332,7 @@ def separation(e, pos, vel, ux, uy, prm, use_grid, min_sep, out, hit, gf, gi, pe
                 dmin = _pair_min(e, vel, ux, uy, i, j, Ax, Ay, h, thr)
                 if dmin == NOT_CHECKED:
                     continue
-                if dmin < ms:
-                    ms = dmin
-                    thr = max(ms, floor)
-                if dmin < collision_distance:
-                    n_hit += 1
-                    hit[i] = 1
-                    hit[j] = 1
+                ms, thr, n_hit = record_pair(dmin, i, j, ms, thr, floor, collision_distance, n_hit, hit)
                 p = max(1.0 - dmin * inv_safety, 0.0)
                 if penalise and p > 0.0:
                     out[e, i] -= sep_penalty * p * p

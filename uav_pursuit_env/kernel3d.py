@@ -52,6 +52,7 @@ from .kernel import (
     collision_penalty,
     cost_coefficients,
     evader_velocity,
+    record_pair,
     tracking_cost,
     tracking_rewards,
 )
@@ -129,13 +130,7 @@ def separation3(e, pos, vel, ux, uy, uz, prm, min_sep, out, hit):  # pragma: no 
             Bz = vel[e, j, 2] - vel[e, i, 2]
             Cz = 0.5 * (uz[j] - uz[i])
             dmin = math.sqrt(max(closest_approach_sq3(Ax, Ay, Az, Bx, By, Bz, Cx, Cy, Cz, h), 0.0))
-            if dmin < ms:
-                ms = dmin
-                thr = max(ms, floor)
-            if dmin < collision_distance:
-                n_hit += 1
-                hit[i] = 1
-                hit[j] = 1
+            ms, thr, n_hit = record_pair(dmin, i, j, ms, thr, floor, collision_distance, n_hit, hit)
             p = max(1.0 - dmin * inv_safety, 0.0)
             if penalise and p > 0.0:
                 out[e, i] -= sep_penalty * p * p
