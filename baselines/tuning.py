@@ -320,12 +320,13 @@ def run_study(cfg: UAVPursuitConfig, train_seeds: Sequence[int], space: SearchSp
         start = {n: v for n, v in DEFAULT_PARAMS.items() if n in space.names}
         if space.contains(start):
             study.enqueue_trial(start)
-    runner = _Runner(backend, n_jobs, address)
+    runner = None
     rows: list[dict[str, Any]] = []
     cfg_dict = cfg.to_dict()
     seeds = list(train_seeds)
     t0 = time.perf_counter()
     try:
+        runner = _Runner(backend, n_jobs, address)  # inside: an interrupt from here on closes its workers
         while len(rows) < n_trials:
             k = min(population, n_trials - len(rows))
             trials = [study.ask() for _ in range(k)]
@@ -341,7 +342,8 @@ def run_study(cfg: UAVPursuitConfig, train_seeds: Sequence[int], space: SearchSp
             if log is not None:
                 log(f"tune-tracker: {len(rows)}/{n_trials} trials in {time.perf_counter() - t0:.1f} s")
     except BaseException:
-        runner.close()
+        if runner is not None:
+            runner.close()
         raise
     front = set(pareto_indices([[r[n] for n, _ in OBJECTIVES] for r in rows]))
     for i, r in enumerate(rows):

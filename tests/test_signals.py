@@ -98,6 +98,8 @@ LONG = {
     "evaluate": (["evaluate", "--episodes", "4000", "--no-certify"], 0),
     "compare": (["compare", "--episodes", "200", "--models", "", "--no-gif"], 0),
     "train": (["train", "--hyperparams", "HP", "--no-progress"], 0),
+    "safety-eval": (["safety-eval", "--policy", "tracker", "--n-uavs", "2", "--episodes", "20000", "--batch", "100",
+                     "--workers", "2", "--role", "validation"], 2),
 }
 
 
@@ -238,3 +240,46 @@ def test_an_interrupt_python_wrapped_in_another_error_is_still_an_interrupt(sig,
     assert report_errors(run) == (EXIT_TERMINATED if sig == signal.SIGTERM else EXIT_INTERRUPTED)
     err = capsys.readouterr().err
     assert err.strip() in ("interrupted", "terminated (SIGTERM)") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_the_pool_starts_its_workers_leaves_none_running(monkeypatch, sig):
+    """``Pool()`` catches only ``Exception``: an interrupt raised while it forks its workers
+    would leave the ones already forked running. Here the signal lands right after the
+    workers are forked, inside ``Pool()``; the pool must still be stopped, every worker with it,
+    while the exception is still held (as a notebook or a caller that catches Ctrl-C holds it)."""
+    import multiprocessing
+    import multiprocessing.pool
+
+    from uav_pursuit_env.evaluation.backend import worker_pool
+    from uav_pursuit_env.evaluation.cli_args import Terminated
+
+    def stop(signum, frame):
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    forked: list[int] = []
+    original = multiprocessing.pool.Pool._repopulate_pool
+
+    def repopulate_then_signal(self):
+        original(self)
+        forked.extend(p.pid for p in self._pool)
+        os.kill(os.getpid(), sig)  # delivered at once unless the pool blocks it
+
+    monkeypatch.setattr(multiprocessing.pool.Pool, "_repopulate_pool", repopulate_then_signal)
+    old = signal.signal(sig, stop)
+    ran = False
+    try:
+        with pytest.raises(KeyboardInterrupt) as caught:  # its traceback keeps every frame (and pool) alive
+            with worker_pool(2):
+                ran = True
+                time.sleep(5)  # the signal is raised before the block gets this far
+    finally:
+        signal.signal(sig, old)
+    assert len(forked) == 2
+    assert not ran
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in forked) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in forked if _alive(p)], "workers left running"
+    assert not multiprocessing.active_children()
+    del caught

@@ -328,14 +328,27 @@ def merge_results(parts: list) -> Any:
 
 
 # ------------------------------------------------------------------------------ local worker processes
+_STOP_SIGNALS = ("SIGINT", "SIGTERM")
+
+
+def _stop_signals() -> set:
+    import signal
+
+    return {getattr(signal, name) for name in _STOP_SIGNALS if hasattr(signal, name)}
+
+
 def _worker_init() -> None:
     """A local worker leaves Ctrl-C and SIGTERM to its parent: SIGINT is ignored (the parent
-    stops the workers), SIGTERM kills it (the parent's ``terminate``)."""
+    stops the workers), SIGTERM kills it (the parent's ``terminate``). The worker was forked
+    with both signals blocked (:func:`worker_pool`); they are unblocked once its handlers
+    are in place, so a SIGTERM that arrived in between kills it then."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "SIGTERM"):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _stop_signals())
 
 
 @contextmanager
@@ -344,15 +357,29 @@ def worker_pool(workers: int) -> Iterator[Any]:
     ends by an exception (Ctrl-C, SIGTERM raised as
     :class:`~uav_pursuit_env.evaluation.cli_args.Terminated`, an error), the workers are
     terminated at once and waited for: none outlives the command, reparented and holding the
-    caller's pipes."""
-    import multiprocessing
+    caller's pipes.
 
-    pool = multiprocessing.get_context().Pool(int(workers), initializer=_worker_init)
+    That holds from the first fork on: ``Pool()`` catches only ``Exception``, so a Ctrl-C or
+    SIGTERM raised while it is still starting workers would leave the ones already forked
+    running. Both signals are therefore blocked while the pool is built and delivered once
+    it exists, inside the block that terminates it."""
+    import multiprocessing
+    import signal
+
+    masked = hasattr(signal, "pthread_sigmask")
+    pool = None
     try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _stop_signals()) if masked else None
+        try:
+            pool = multiprocessing.get_context().Pool(int(workers), initializer=_worker_init)
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending signal is raised here
         yield pool
     except BaseException:
-        pool.terminate()
-        pool.join()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
         raise
     pool.close()
     pool.join()
