@@ -11,6 +11,11 @@ separation with 95 % BCa intervals (all episodes); the paired cost ratio and sep
 difference to the reference (95 % BCa); the intervention rate (UAV decisions the shield
 changed).
 
+A run made with ``safety-eval --certified-only`` rolled out only its certified-avoidable
+episodes: it adds to the certified-avoidable count and the collisions there, and to nothing
+else, so cost, separation, the paired figures and the intervention rate stay over runs that
+rolled out every episode of their block (the "episodes" column counts those).
+
     python benchmarks/pool_safety_eval.py --runs A B --label ustar ustar --reference R --out pooled.md
 """
 
@@ -32,11 +37,24 @@ from uav_pursuit_env.sim.errors import InputError  # noqa: E402
 
 
 def read_episodes(folder: Path) -> list[dict]:
+    """The rows of a run's ``episodes.csv``, each with ``"_full"``: whether the run rolled out
+    every episode of its block (not ``--certified-only``)."""
     path = Path(folder) / "episodes.csv"
     if not path.is_file():
         raise InputError(f"{folder}: no episodes.csv (a safety-eval output folder is needed)")
+    full = not _certified_only(Path(folder))
     with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+        return [{**r, "_full": full} for r in csv.DictReader(f)]
+
+
+def _certified_only(folder: Path) -> bool:
+    from uav_pursuit_env.sim.userdata import parse_json, read_user_text
+
+    path = folder / "results.json"
+    if not path.is_file():
+        return False
+    doc = parse_json(read_user_text(path, "results.json"), str(path))
+    return bool(doc.get("certified_only", False)) if isinstance(doc, dict) else False
 
 
 def pool(folders, labels) -> dict[tuple[str, str], dict[int, dict]]:
@@ -54,19 +72,24 @@ def pool(folders, labels) -> dict[tuple[str, str], dict[int, dict]]:
 def summarise(eps: dict[int, dict], ref: dict[int, dict] | None) -> dict:
     from uav_pursuit_env.evaluation.stats import bootstrap_mean, clopper_pearson_upper, paired_difference, paired_ratio
 
-    seeds = sorted(eps)
+    every = sorted(eps)
+    av = np.array([eps[s]["certificate"] == "avoidable" for s in every])
+    coll_all = np.array([eps[s]["collided"] == "True" for s in every])
+    k, n = int((coll_all & av).sum()), int(av.sum())
+    seeds = [s for s in every if eps[s]["_full"]]  # blocks rolled out in full: cost, separation, interventions
     rows = [eps[s] for s in seeds]
-    av = np.array([r["certificate"] == "avoidable" for r in rows])
-    coll = np.array([r["collided"] == "True" for r in rows])
+    coll = np.array([r["collided"] == "True" for r in rows], dtype=bool)
     cost = np.array([float(r["tracking_cost"]) for r in rows])
     sep = np.array([float(r["min_separation"]) for r in rows])
     ch = [r["changed"] for r in rows]
     dec = np.array([int(r["decisions"]) for r in rows])
-    k, n = int((coll & av).sum()), int(av.sum())
-    res = {"episodes": len(seeds), "first_seed": seeds[0], "last_seed": seeds[-1], "avoidable": n, "collisions": k,
-           "upper95": clopper_pearson_upper(k, n) if n else None, "all_collisions": int(coll.sum()),
-           "cost": bootstrap_mean(cost), "sep": bootstrap_mean(sep),
-           "intervention": (sum(int(c) for c in ch) / dec.sum()) if all(c not in ("", None) for c in ch) else None}
+    res = {"episodes": len(seeds), "first_seed": seeds[0] if seeds else None,
+           "last_seed": seeds[-1] if seeds else None, "all_first": every[0], "all_last": every[-1],
+           "avoidable": n, "collisions": k, "upper95": clopper_pearson_upper(k, n) if n else None,
+           "all_collisions": int(coll.sum()), "cost": bootstrap_mean(cost) if seeds else None,
+           "sep": bootstrap_mean(sep) if seeds else None,
+           "intervention": (sum(int(c) for c in ch) / dec.sum()) if seeds and all(
+               c not in ("", None) for c in ch) else None}
     if ref:
         both = [s for s in seeds if s in ref]
         if both:
@@ -79,6 +102,8 @@ def summarise(eps: dict[int, dict], ref: dict[int, dict] | None) -> dict:
 
 
 def _iv(iv, f="{:.3f}", scale=1.0) -> str:
+    if iv is None:
+        return "–"
     return f"{f.format(iv.estimate * scale)} [{f.format(iv.lo * scale)}, {f.format(iv.hi * scale)}]"
 
 
@@ -86,7 +111,7 @@ def table(summary: dict[tuple[str, str], dict]) -> str:
     from uav_pursuit_env.evaluation.results import COST_UNIT, cost_in_unit
 
     scale = cost_in_unit(1.0)
-    head = ["nominal", "config", "episodes (seeds)", "certified avoidable", "collisions there",
+    head = ["nominal", "config", "episodes (seeds)", "certified avoidable (seeds)", "collisions there",
             "95 % upper bound", "all collision episodes", f"cost [{COST_UNIT}] [95 % CI]",
             "paired episodes", "cost / reference [95 % CI]", "min sep [m] [95 % CI]",
             "sep − reference [m] [95 % CI]", "intervention rate"]
@@ -96,8 +121,9 @@ def table(summary: dict[tuple[str, str], dict]) -> str:
         ratio = _iv(r["ratio"]) if "ratio" in r else "–"
         diff = _iv(r["diff"], "{:+.1f}") if "diff" in r else "–"
         inter = "–" if r["intervention"] is None else f"{100 * r['intervention']:.2f} %"
-        seeds = f"{r['episodes']} ({r['first_seed']}–{r['last_seed']})"
-        cells = [label, config, seeds, str(r["avoidable"]), f"**{r['collisions']}**", ub, str(r["all_collisions"]),
+        seeds = f"{r['episodes']} ({r['first_seed']}–{r['last_seed']})" if r["episodes"] else "0"
+        avoidable = f"{r['avoidable']} ({r['all_first']}–{r['all_last']})"
+        cells = [label, config, seeds, avoidable, f"**{r['collisions']}**", ub, str(r["all_collisions"]),
                  _iv(r["cost"], "{:.1f}", scale), str(r.get("paired", "–")), ratio, _iv(r["sep"], "{:.1f}"),
                  diff, inter]
         lines.append("| " + " | ".join(cells) + " |")

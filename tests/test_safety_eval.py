@@ -153,6 +153,40 @@ def test_cert_cache_serves_sub_blocks_and_runs_pool(capsys, tmp_path, monkeypatc
                  "--reference", str(tmp_path / "whole")]) == 0
     line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| u |")][0]
     cells = [c.strip() for c in line.strip("|").split("|")]
-    assert cells[2].startswith("12 (1500000–1500011)") and int(cells[3]) == whole["rows"][0]["certified_avoidable"]
+    assert cells[2].startswith("12 (1500000–1500011)")
+    assert cells[3] == f"{whole['rows'][0]['certified_avoidable']} (1500000–1500011)"
     assert cells[8] == "12" and cells[9].startswith("1.000")  # the same episodes as the reference: ratio 1
     assert pool(["--runs", str(tmp_path / "a"), str(tmp_path / "a"), "--label", "u", "u"]) == 2  # a seed twice
+
+
+def test_certified_only_rolls_out_the_counted_episodes_alone_and_pools(capsys, tmp_path):
+    """``--certified-only`` rolls out exactly the certified-avoidable episodes, each the same
+    as in a full run (same seed, same batch composition does not matter: the core is per
+    episode); pooled with a full block it adds to the collision count and nothing else."""
+    import csv
+
+    from benchmarks.pool_safety_eval import main as pool
+
+    few = ["--policy", "ustar", "--n-uavs", "2", "--scenarios", "random", "--role", "validation",
+           "--set", "max_cycles=30", "--cert-cache", str(tmp_path / "cc"), "--episodes", "40"]
+    _, full, _ = _run(capsys, tmp_path, *few, name="full")
+    _, only, cap = _run(capsys, tmp_path, *few, "--certified-only", name="only")
+    (f,), (o,) = full["rows"], only["rows"]
+    assert only["certified_only"] and not full["certified_only"]
+    assert o["rolled_out"] == o["certified_avoidable"] == f["certified_avoidable"] < f["rolled_out"] == 40
+    assert o["collisions_certified"] == f["collisions_certified"] >= 1
+    assert o["episodes"] == 40 and o["undecided"] == f["undecided"]
+    rows_f = {r["seed"]: r for r in csv.DictReader(open(tmp_path / "full" / "episodes.csv"))}
+    rows_o = list(csv.DictReader(open(tmp_path / "only" / "episodes.csv")))
+    assert {r["certificate"] for r in rows_o} == {"avoidable"} and len(rows_o) == o["rolled_out"]
+    for r in rows_o:
+        assert r == rows_f[r["seed"]]
+    assert "--certified-only" in cap.out
+    _, b, _ = _run(capsys, tmp_path, *few[:-1], "20", "--seed", "1500040", "--certified-only", name="b")
+    assert pool(["--runs", str(tmp_path / "full"), str(tmp_path / "b"), "--label", "u", "u"]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| u |")][0]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    n_av = f["certified_avoidable"] + b["rows"][0]["certified_avoidable"]
+    assert cells[2].startswith("40 (1500000–1500039)")  # cost and separation: the full block alone
+    assert cells[3] == f"{n_av} (1500000–1500059)"
+    assert cells[4] == f"**{f['collisions_certified'] + b['rows'][0]['collisions_certified']}**"

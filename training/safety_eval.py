@@ -47,10 +47,10 @@ batch, so the results are the same); a progress bar shows episodes done unless
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +82,7 @@ RESULT_FIELDS = (
     "episodes_with_collision", "intervention_rate",
     "tracking_cost_mean", "tracking_cost_lo", "tracking_cost_hi",
     "min_separation_mean", "min_separation_lo", "min_separation_hi", "min_separation_worst_certified",
-    "decision_time_us", "certify_s", "rollout_s", "seeds",
+    "decision_time_us", "certify_s", "rollout_s", "seeds", "rolled_out",
 )
 
 
@@ -133,6 +133,9 @@ def add_safety_eval_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--max-reproducers", type=int_range(0), default=100,
                    help="reproducers written per configuration (every failing start up to this many)")
+    p.add_argument("--certified-only", action="store_true",
+                   help="roll out only the certified-avoidable episodes (the ones the collision bound counts); "
+                        "cost, separation and interventions are then over those episodes alone")
     p.add_argument("--cert-cache", type=Path, default=None, metavar="DIR",
                    help="keep the certificates in DIR and reuse them in later runs with the same starts")
     add_env_args(p)
@@ -469,38 +472,49 @@ class _Progress:
             self.bar.close()
 
 
+_CI = (("mean", "estimate"), ("lo", "lo"), ("hi", "hi"))
+
+
 def _row(spec, c, cfg, role, seeds, certs, parts, cert_s, roll_s) -> tuple[dict[str, Any], list]:
     from uav_pursuit_env.evaluation.results import certificate_class
     from uav_pursuit_env.evaluation.stats import bootstrap_mean, clopper_pearson_upper
 
-    classes = np.array([certificate_class(d) for d in certs])
-    cost = np.concatenate([p["tracking_cost"] for p in parts])
-    sep = np.concatenate([p["min_separation"] for p in parts])
-    coll = np.concatenate([p["collisions"] for p in parts]) > 0
+    all_classes = np.array([certificate_class(d) for d in certs])
+    index = {s: i for i, s in enumerate(seeds)}
+    rolled = np.array([index[s] for p in parts for s in p["seeds"]], dtype=np.int64)  # the episodes rolled out
+    classes = all_classes[rolled]
+    certs = [certs[i] for i in rolled]
+    cost = np.concatenate([np.zeros(0)] + [p["tracking_cost"] for p in parts])
+    sep = np.concatenate([np.zeros(0)] + [p["min_separation"] for p in parts])
+    coll = np.concatenate([np.zeros(0)] + [p["collisions"] for p in parts]) > 0
     av = classes == "avoidable"
-    n_av = int(av.sum())
+    n_av = int((all_classes == "avoidable").sum())
+    if int(av.sum()) != n_av:
+        raise AssertionError("a certified-avoidable episode was not rolled out")
     k_fail = int((coll & av).sum())
     changed = sum(p["changed"] for p in parts)
     decisions = sum(p["decisions"] for p in parts)
-    has_shield = parts[0]["has_shield"]
-    ci_cost = bootstrap_mean(cost)
-    ci_sep = bootstrap_mean(sep)
+    has_shield = parts[0]["has_shield"] if parts else bool(spec["shield"])
+    ci_cost = bootstrap_mean(cost) if len(cost) else None
+    ci_sep = bootstrap_mean(sep) if len(sep) else None
     name = f"{cfg.n_uavs}uav_{cfg.scenario}_{cfg.evader}_k{cfg.k}"
     row = {
         "config": name, "role": role, "policy": _describe_policy(spec), "shield": spec["shield"] or has_shield,
         "n_uavs": cfg.n_uavs, "scenario": cfg.scenario, "evader": cfg.evader, "k_neighbors": c["k_request"],
         "k": cfg.k, "episodes": len(seeds), "certified_avoidable": n_av,
-        "starts_in_collision": int((classes == "start").sum()), "proven_unavoidable": int((classes == "proven").sum()),
-        "undecided": int((classes == "undecided").sum()), "collisions_certified": k_fail,
+        "starts_in_collision": int((all_classes == "start").sum()),
+        "proven_unavoidable": int((all_classes == "proven").sum()),
+        "undecided": int((all_classes == "undecided").sum()), "collisions_certified": k_fail,
         "collision_rate_certified": (k_fail / n_av) if n_av else None,
         "collision_rate_upper95": clopper_pearson_upper(k_fail, n_av) if n_av else None,
         "episodes_with_collision": int(coll.sum()),
         "intervention_rate": (changed / decisions) if has_shield and decisions else None,
-        "tracking_cost_mean": ci_cost.estimate, "tracking_cost_lo": ci_cost.lo, "tracking_cost_hi": ci_cost.hi,
-        "min_separation_mean": ci_sep.estimate, "min_separation_lo": ci_sep.lo, "min_separation_hi": ci_sep.hi,
+        **{f"tracking_cost_{k}": None if ci_cost is None else getattr(ci_cost, a) for k, a in _CI},
+        **{f"min_separation_{k}": None if ci_sep is None else getattr(ci_sep, a) for k, a in _CI},
         "min_separation_worst_certified": float(sep[av].min()) if n_av else None,
         "decision_time_us": 1e6 * sum(p["policy_s"] for p in parts) / max(1, decisions),
         "certify_s": round(cert_s, 3), "rollout_s": round(roll_s, 3), "seeds": [seeds[0], seeds[-1]],
+        "rolled_out": len(rolled),
     }
     failing = []
     episodes = []
@@ -522,10 +536,11 @@ def _row(spec, c, cfg, role, seeds, certs, parts, cert_s, roll_s) -> tuple[dict[
 
 def run(args: argparse.Namespace, argv: list[str]) -> list[dict[str, Any]]:
     """Resolve everything first (bad input writes nothing), then run every configuration."""
+    from uav_pursuit_env.evaluation.backend import worker_pool
     from uav_pursuit_env.evaluation.cli_args import finish_out
     from uav_pursuit_env.evaluation.outputs import write_text
     from uav_pursuit_env.evaluation.reproducers import write_reproducer
-    from uav_pursuit_env.evaluation.results import write_csv, write_json
+    from uav_pursuit_env.evaluation.results import certificate_class, write_csv, write_json
 
     spec = {"policy": str(args.policy).strip(), "alpha": float(args.alpha), "shield": bool(args.shield),
             "filter": args.filter or _default_filter(), "shield_options": _shield_options(args.shield_option)}
@@ -563,53 +578,57 @@ def run(args: argparse.Namespace, argv: list[str]) -> list[dict[str, Any]]:
         check_cert_cache(args.cert_cache, [cfg for _, cfg in resolved], seeds)
     out = prepare_out(args.out, kind="safety-eval", command=command_line("uav-pursuit", argv), policy=spec,
                       policy_label=_describe_policy(spec), role=role, seeds=[seeds[0], seeds[-1]],
-                      episodes=len(seeds), configs=[cfg for _, cfg in resolved], skipped=skipped)
+                      episodes=len(seeds), configs=[cfg for _, cfg in resolved], skipped=skipped,
+                      certified_only=bool(args.certified_only))
     for s in skipped:
         print(f"note: skipped {s}", file=sys.stderr)
     cert_cache: dict = {}
     rows = []
     episode_rows: list[dict[str, Any]] = []
     prog = _Progress(len(seeds) * len(resolved), not args.no_progress)
-    pool = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
-    try:
-        for c, cfg in resolved:
-            t0 = time.perf_counter()
-            certs = _certify(cfg, seeds, cert_cache, max(args.batch, 500), args.cert_cache)
-            cert_s = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            chunks = [seeds[i : i + args.batch] for i in range(0, len(seeds), args.batch)]
-            label = f"{cfg.n_uavs} UAVs {cfg.scenario} {cfg.evader} k={cfg.k}"
-            parts = []
-            if pool is None:
-                for ch in chunks:
-                    parts.append(_rollout_batch(spec, cfg, ch))
-                    prog.update(len(ch), label)
-            else:
-                for p in pool.map(_batch_task, [(spec, cfg.to_dict(), ch) for ch in chunks]):
-                    parts.append(p)
-                    prog.update(len(p["seeds"]), label)
-            roll_s = time.perf_counter() - t0
-            row, failing = _row(spec, c, cfg, role, seeds, certs, parts, cert_s, roll_s)
-            for s, p, e, cert in failing[: args.max_reproducers]:
-                acts = p["actions"][:, e]
-                write_reproducer(out / "reproducers" / f"{row['config']}_seed{s}.json", cfg, s,
-                                 {k: v[e] for k, v in p["state"].items()}, acts, int(p["first_collision"][e]),
-                                 float(p["min_separation"][e]), policy=row["policy"], role=role, certificate=cert)
-            row["reproducers"] = min(len(failing), args.max_reproducers)
-            episode_rows += row.pop("_episodes")
-            rows.append(row)
-            if prog.bar is None:
-                print(f"{label}: {len(seeds)} episodes, {row['certified_avoidable']} certified avoidable, "
-                      f"{row['collisions_certified']} collided there (certify {cert_s:.1f} s, roll out {roll_s:.1f} s)",
-                      file=sys.stderr)
-            write_csv(out / "results.csv", rows, (*RESULT_FIELDS, "reproducers"))
-            write_csv(out / "episodes.csv", episode_rows, EPISODE_FIELDS)
-    finally:
-        prog.close()
-        if pool is not None:
-            pool.shutdown()
+    workers = worker_pool(args.workers) if args.workers > 1 else contextlib.nullcontext()
+    with workers as pool:  # on Ctrl-C, SIGTERM or an error its workers are terminated at once
+        try:
+            for c, cfg in resolved:
+                t0 = time.perf_counter()
+                certs = _certify(cfg, seeds, cert_cache, max(args.batch, 500), args.cert_cache)
+                cert_s = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                todo = seeds
+                if args.certified_only:  # the collision bound counts these alone
+                    todo = [s for s, d in zip(seeds, certs, strict=True) if certificate_class(d) == "avoidable"]
+                chunks = [todo[i : i + args.batch] for i in range(0, len(todo), args.batch)]
+                label = f"{cfg.n_uavs} UAVs {cfg.scenario} {cfg.evader} k={cfg.k}"
+                parts = []
+                if pool is None:
+                    for ch in chunks:
+                        parts.append(_rollout_batch(spec, cfg, ch))
+                        prog.update(len(ch), label)
+                else:
+                    for p in pool.imap(_batch_task, [(spec, cfg.to_dict(), ch) for ch in chunks]):
+                        parts.append(p)
+                        prog.update(len(p["seeds"]), label)
+                roll_s = time.perf_counter() - t0
+                row, failing = _row(spec, c, cfg, role, seeds, certs, parts, cert_s, roll_s)
+                for s, p, e, cert in failing[: args.max_reproducers]:
+                    acts = p["actions"][:, e]
+                    write_reproducer(out / "reproducers" / f"{row['config']}_seed{s}.json", cfg, s,
+                                     {k: v[e] for k, v in p["state"].items()}, acts, int(p["first_collision"][e]),
+                                     float(p["min_separation"][e]), policy=row["policy"], role=role, certificate=cert)
+                row["reproducers"] = min(len(failing), args.max_reproducers)
+                episode_rows += row.pop("_episodes")
+                rows.append(row)
+                if prog.bar is None:
+                    print(f"{label}: {len(seeds)} episodes, {row['certified_avoidable']} certified avoidable, "
+                          f"{row['collisions_certified']} collided there (certify {cert_s:.1f} s, "
+                          f"roll out {roll_s:.1f} s)", file=sys.stderr)
+                write_csv(out / "results.csv", rows, (*RESULT_FIELDS, "reproducers"))
+                write_csv(out / "episodes.csv", episode_rows, EPISODE_FIELDS)
+        finally:
+            prog.close()
     write_json(out / "results.json", {"role": role, "policy": _describe_policy(spec), "seeds": [seeds[0], seeds[-1]],
-                                      "episodes": len(seeds), "rows": rows, "skipped": skipped})
+                                      "episodes": len(seeds), "certified_only": bool(args.certified_only),
+                                      "rows": rows, "skipped": skipped})
     md = _markdown(rows, role, spec, seeds)
     write_text(out / "results.md", md)
     finish_out(out)
@@ -638,15 +657,19 @@ def _markdown(rows, role, spec, seeds) -> str:
         ("all collision episodes", lambda r: str(r["episodes_with_collision"])),
         ("intervention rate", lambda r: _fmt(None if r["intervention_rate"] is None
                                              else 100 * r["intervention_rate"], "{:.2f} %")),
-        (f"cost [{COST_UNIT}] (95 % CI)", lambda r: f"{cost_in_unit(r['tracking_cost_mean']):.3f} "
+        (f"cost [{COST_UNIT}] (95 % CI)", lambda r: "–" if r["tracking_cost_mean"] is None else
+         f"{cost_in_unit(r['tracking_cost_mean']):.3f} "
          f"[{cost_in_unit(r['tracking_cost_lo']):.3f}, {cost_in_unit(r['tracking_cost_hi']):.3f}]"),
-        ("min sep [m] (95 % CI)", lambda r: f"{r['min_separation_mean']:.1f} [{_fmt(r['min_separation_lo'])}, "
+        ("min sep [m] (95 % CI)", lambda r: f"{_fmt(r['min_separation_mean'])} [{_fmt(r['min_separation_lo'])}, "
          f"{_fmt(r['min_separation_hi'])}]"),
         ("undecided", lambda r: str(r["undecided"])),
     ]
+    only = any(r["rolled_out"] < r["episodes"] for r in rows)
     head = (f"# safety-eval: {_describe_policy(spec)}\n\n{len(seeds)} episodes per configuration, {role} seeds "
             f"{seeds[0]}-{seeds[-1]}; collisions counted in certified-avoidable episodes, with the exact one-sided "
-            "95 % Clopper-Pearson upper bound on the per-episode rate.\n\n")
+            "95 % Clopper-Pearson upper bound on the per-episode rate."
+            + (" Only the certified-avoidable episodes were rolled out (--certified-only): cost, separation, "
+               "collision episodes and interventions are over those." if only else "") + "\n\n")
     lines = ["| " + " | ".join(c for c, _ in cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(f(r) for _, f in cols) + " |" for r in rows]
     return head + "\n".join(lines) + "\n"
