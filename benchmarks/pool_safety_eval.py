@@ -91,7 +91,7 @@ def summarise(eps: dict[int, dict], ref: dict[int, dict] | None) -> dict:
            "intervention": (sum(int(c) for c in ch) / dec.sum()) if seeds and all(
                c not in ("", None) for c in ch) else None}
     if ref:
-        both = [s for s in seeds if s in ref]
+        both = [s for s in seeds if s in ref and ref[s]["_full"]]  # pairs where both rolled out every episode
         if both:
             c0 = np.array([float(eps[s]["tracking_cost"]) for s in both])
             c1 = np.array([float(ref[s]["tracking_cost"]) for s in both])

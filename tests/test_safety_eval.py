@@ -190,3 +190,7 @@ def test_certified_only_rolls_out_the_counted_episodes_alone_and_pools(capsys, t
     assert cells[2].startswith("40 (1500000–1500039)")  # cost and separation: the full block alone
     assert cells[3] == f"{n_av} (1500000–1500059)"
     assert cells[4] == f"**{f['collisions_certified'] + b['rows'][0]['collisions_certified']}**"
+    # as a reference, a certified-only run pairs with nothing: only the full block is paired
+    assert pool(["--runs", str(tmp_path / "full"), "--label", "u", "--reference", str(tmp_path / "only")]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| u |")][0]
+    assert [c.strip() for c in line.strip("|").split("|")][8:10] == ["–", "–"]
