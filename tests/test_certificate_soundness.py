@@ -149,7 +149,7 @@ def test_first_step_cells_cover_every_feasible_first_step_and_what_follows():
             v = core.vel[:, 0]
             phi, s = np.arctan2(v[:, 1], v[:, 0]), np.linalg.norm(v, axis=-1)
             for e in range(E):
-                _, phi_c, half, smin, smax = cells[e]
+                _, phi_c, half, smin, smax, _ = cells[e]
                 c = which[e]
                 dphi = abs((phi[e] - phi_c[c, k + 1] + np.pi) % (2 * np.pi) - np.pi)
                 assert dphi <= half[c, k + 1] + 1e-9

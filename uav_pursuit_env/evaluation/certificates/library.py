@@ -43,6 +43,14 @@ class ManoeuvreLibrary:
     """Backtracking nodes allowed per constraint solve; beyond it the solve is undecided."""
     optimise_steps: int = 12
     """Bisection steps on the threshold that maximise the smallest separation (0: off)."""
+    escape_rounds: int = 30
+    """Rounds of the escape search for a start the library and the proofs leave undecided: a
+    cross-entropy search over joint sequences of ``escape_steps`` commands per UAV, then
+    straight flight (0: off)."""
+    escape_samples: int = 2048
+    """Joint sequences simulated per round of the escape search."""
+    escape_steps: int = 8
+    """Steps of an escape search's command sequences (capped by the longest phase)."""
 
     def __post_init__(self) -> None:
         def levels(name: str) -> tuple[float, ...]:
@@ -71,12 +79,16 @@ class ManoeuvreLibrary:
         if isinstance(rm, bool) or not isinstance(rm, int | float) or not math.isfinite(rm) or rm < 0:
             raise InputError(f"library repair_margin must be a finite number >= 0, got {rm!r}")
         object.__setattr__(self, "repair_margin", float(rm))
-        for name in ("random_samples", "repair_rounds", "max_nodes", "optimise_steps"):
+        for name in ("random_samples", "repair_rounds", "max_nodes", "optimise_steps", "escape_rounds",
+                     "escape_samples", "escape_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
                 raise InputError(f"library {name} must be a non-negative int, got {v!r}")
         if len(self.commands()) == 0:
             raise InputError("library needs at least one command other than (0, 0)")
+        if self.escape_rounds and (self.escape_samples < 1 or self.escape_steps < 1):
+            raise InputError("library escape_samples and escape_steps must be >= 1 when escape_rounds > 0, got "
+                             f"{self.escape_samples!r} and {self.escape_steps!r}")
 
     def commands(self) -> np.ndarray:
         """The held commands, ``(C, 2)`` normalised ``(longitudinal, lateral)``, without (0, 0)."""
@@ -169,7 +181,7 @@ class Certificate:
     ``[min_separation, separation_bound]``."""
     stage: str = ""
     """Which stage decided: ``single``, ``start_collision``, ``cheap``, ``proven_unavoidable``,
-    ``exhaustive``."""
+    ``exhaustive``, ``escape``."""
     proven_unavoidable: bool = False
     """Every controller collides (start in collision, or :func:`prove_unavoidable`'s
     over-approximation of all feasible commands); stronger than a refusal by the library."""
@@ -180,7 +192,8 @@ class Certificate:
     collision)."""
     manoeuvres: list | None = None
     """Per UAV ``[longitudinal, lateral, steps]`` of the certifying manoeuvre (compact form
-    of ``actions``)."""
+    of ``actions``); ``None`` for a witness of the escape search (stage ``escape``), whose
+    ``actions`` are stored as they are."""
     seed: int | None = None
     state: dict | None = None
     """The initial state certified (``uav_pos``, ``uav_vel``, ``target_pos``, ``target_vel``)."""
@@ -208,6 +221,8 @@ class Certificate:
             "unavoidable_pair": self.unavoidable_pair,
             "collision_within": self.collision_within,
             "manoeuvres": self.manoeuvres,
+            **({"actions": np.asarray(self.actions).tolist()}
+               if self.avoidable and self.manoeuvres is None and self.actions is not None else {}),
             "horizon": int(self.horizon),
             "candidates_tried": int(self.candidates_tried),
             "pair_candidates": int(self.pair_candidates),
@@ -234,7 +249,8 @@ class Certificate:
         state = d.get("state")
         return cls(
             avoidable=bool(d["avoidable"]),
-            actions=actions_from_manoeuvres(man) if d["avoidable"] else None,
+            actions=(None if not d["avoidable"] else actions_from_manoeuvres(man) if man is not None
+                     else np.asarray(d["actions"], dtype=np.float64)),
             min_separation=num(d["min_separation"]),
             horizon=int(d["horizon"]),
             candidates_tried=int(d["candidates_tried"]),

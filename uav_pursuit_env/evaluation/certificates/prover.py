@@ -14,12 +14,30 @@ from .simulate import _check_states, _initial_states, _pair_distances
 PROVER_STEPS = 6
 """Steps :func:`prove_unavoidable` looks ahead by default (capped at ``max_cycles``)."""
 
-REFINE_PAIRS = 2
-"""Pairs (most dangerous first) the refined proof :func:`prove_by_cells` tries per start."""
+REFINE_PAIRS = 10
+"""Pairs (most dangerous first) whose cell tables the refined proof :func:`prove_by_cells`
+combines per start."""
+
+REFINE_RANGE = 60.0
+"""The refined proof tables only pairs that come at most this close (m) within its
+look-ahead if both fly straight on."""
+
+COARSE_RES, COARSE_DIRS = 10, 25
+"""Time points per step and crossing directions of the refined proof's first, coarse tables."""
 
 REFINE_CELLS = 4
 """Cells per axis of each UAV's first-step feasible set in the refined proof (16 per UAV,
 256 cell pairs per pair of UAVs)."""
+
+REFINE_SPLIT = 3
+"""Sub-cells per axis when the refined proof looks more closely at one pair of cells."""
+
+REFINE_RES = 200
+"""Time points per step when the refined proof looks more closely at a pair of cells (50
+elsewhere): near misses are decided by centimetres."""
+
+REFINE_BUDGET = 24
+"""Pairs of cells the refined proof looks at more closely, per start."""
 
 
 def heading_change_bound(cfg: UAVPursuitConfig) -> float:
@@ -177,31 +195,35 @@ def _pair_times(cfg: UAVPursuitConfig, d0: np.ndarray, w0: np.ndarray, supp_j, s
     b = np.clip(t[None], a, a + dt)
     W = np.where(t[None] > a, 0.5 * ((t[None] - a) ** 2 - (t[None] - b) ** 2), 0.0)  # (K, T)
 
-    def bound(u):  # (B, M, 2) -> U_u(t), (B, M, T)
+    dW = np.concatenate((np.zeros((steps, 1)), W[:, :-1]), axis=1) - W  # W_k(t_(j-1)) - W_k(t_j) <= 0
+    step = dt / res
+
+    def bound(u, interval: bool = False):  # (B, M, 2) -> U_u(t_j), or its sup over [t_(j-1), t_j]: (B, M, T)
         h = supp_j(u) + supp_i(-u)  # (B, M, K)
-        lin = (u * d0[:, None]).sum(-1)[..., None] + (u * w0[:, None]).sum(-1)[..., None] * t
-        return lin + h @ W
+        uw = (u * w0[:, None]).sum(-1)[..., None]
+        out = (u * d0[:, None]).sum(-1)[..., None] + uw * t + h @ W
+        if interval:
+            # the linear part is largest at an end of the interval, and each h_k W_k(tau) is
+            # monotone (W_k rises; h_k < 0 where a first-step cell excludes zero acceleration)
+            out += np.maximum(0.0, -uw) * step + np.minimum(h, 0.0) @ dW
+        return out
 
     # crossing test
     ang = np.arctan2(-w0[..., 1], -w0[..., 0])[..., None] + np.linspace(-spread, spread, n_dir)
     e = np.stack((np.cos(ang), np.sin(ang)), axis=-1)  # (B, M, 2)
     nrm = np.stack((-e[..., 1], e[..., 0]), axis=-1)
-    step = dt / res
     Ue = bound(e)
     hit = ((e * d0[:, None]).sum(-1) >= 0.0)[..., None] & (Ue <= 0.0)
     first = np.where(hit.any(-1), hit.argmax(-1), -1)  # (B, M)
     tc = t[np.maximum(first, 0)]
     # Any zero tau of e.d lies where the lower bound -U_-e(tau) <= 0. On a grid interval
-    # [t_(j-1), t_j], U_u(tau) <= U_u(t_j) + max(0, -(u.w0)) step (U_u is u.d0 + (u.w0) t plus a
-    # non-decreasing term), so no zero lies in intervals j < g, g the first j with
-    # U_-e(t_j) + max(0, e.w0) step >= 0; and at a zero, |d| = |n.d| <= max(U_n, U_-n),
-    # bounded on each interval the same way: the sup over intervals g..first.
-    ew = (e * w0[:, None]).sum(-1)
-    low = bound(-e) + np.maximum(0.0, ew)[..., None] * step >= 0.0
+    # [t_(j-1), t_j], U_u(tau) is at most bound(u, interval=True)[j], so no zero lies in
+    # intervals j < g, g the first j where that bound of U_-e is >= 0; and at a zero,
+    # |d| = |n.d| <= max(U_n, U_-n), bounded on each interval the same way: the sup over
+    # intervals g..first.
+    low = bound(-e, interval=True) >= 0.0
     g = np.where(low.any(-1), low.argmax(-1), Ue.shape[-1])  # (B, M)
-    nw = (nrm * w0[:, None]).sum(-1)
-    side = np.maximum(bound(nrm) + np.maximum(0.0, -nw)[..., None] * step,
-                      bound(-nrm) + np.maximum(0.0, nw)[..., None] * step)  # (B, M, T)
+    side = np.maximum(bound(nrm, interval=True), bound(-nrm, interval=True))  # (B, M, T)
     jj = np.arange(Ue.shape[-1])
     inside = (jj >= g[..., None]) & (jj <= first[..., None])
     lat = np.where(inside, side, -np.inf).max(-1)
@@ -217,23 +239,51 @@ def _pair_times(cfg: UAVPursuitConfig, d0: np.ndarray, w0: np.ndarray, supp_j, s
     return np.minimum(t_cross, t_disc)
 
 
-def _first_step_cells(cfg: UAVPursuitConfig, phi0: float, s0: float, cells: int, steps: int):
-    """Split the bounding box of a UAV's first-step feasible set (docs/paper-notes.md §1.4:
-    the lateral limits (N3) and the speed band's forward limit) into ``cells x cells`` body
-    boxes, and for each give the heading and speed intervals of every later step:
-    ``(box0 (4, C), phi_c (C, K), half (C, K), smin (C, K), smax (C, K))``. After a first step
-    in a cell the heading change is ``atan2(dt lat, s0 + dt lon)`` and the speed ``|(s0 + dt
-    lon, dt lat)|``, both extreme at the cell's corners (or at ``lat = 0`` for the slowest);
-    each later step adds at most :func:`heading_change_bound` and ``dt |u|_max``."""
+def _first_step_box(cfg: UAVPursuitConfig, s0: float) -> tuple[float, float, float, float]:
+    """The bounding box ``(lon_lo, lon_hi, lat_lo, lat_hi)`` of a UAV's first-step feasible set
+    at speed ``s0`` (docs/paper-notes.md §1.4: the lateral limits (N3) and the speed band's
+    forward limit)."""
     dt = cfg.dt
     b = min(s0 * s0 / cfg.r_min, math.sqrt(max(cfg.v_max**2 - (s0 + dt * cfg.ux_min) ** 2, 0.0)) / dt)
     lat_lo, lat_hi = max(cfg.uy_min, -b), min(cfg.uy_max, b)
     lon_lo, lon_hi = cfg.ux_min, max(cfg.ux_min, min(cfg.ux_max, (cfg.v_max - s0) / dt))
-    el = np.linspace(lon_lo, lon_hi, cells + 1)
-    ea = np.linspace(lat_lo, lat_hi, cells + 1)
+    return lon_lo, lon_hi, lat_lo, lat_hi
+
+
+def _first_step_cells(cfg: UAVPursuitConfig, phi0: float, s0: float, cells: int, steps: int, box=None):
+    """Split ``box`` (default :func:`_first_step_box`, the bounding box of a UAV's first-step
+    feasible set) into ``cells x cells`` body boxes, each shrunk to the bounding box of its
+    part of the feasible set, and for each give the heading and speed intervals of every
+    later step: ``(box0 (4, C), phi_c (C, K), half (C, K), smin (C, K), smax (C, K), empty
+    (C,))``; ``empty`` marks the cells that hold no feasible command.
+
+    The feasible longitudinal interval at a lateral value ``a`` is ``[lo(a), hi(a)]``
+    (:func:`~uav_pursuit_env.sim.dynamics.longitudinal_limits_xy`: the box and the speed band
+    ``v_min <= |v + dt u| <= v_max``), and both ends fall as ``|a|`` grows, so within a cell
+    ``lon <= hi(min |a|)`` and ``lon >= lo(max |a|)``. After a first step in a cell the
+    heading change is ``atan2(dt lat, s0 + dt lon)`` and the speed ``|(s0 + dt lon, dt lat)|``,
+    both extreme at the cell's corners (or at ``lat = 0`` for the slowest); each later step
+    adds at most :func:`heading_change_bound` and ``dt |u|_max``."""
+    dt = cfg.dt
+    lat_f = _first_step_box(cfg, s0)[2:]
+    box = _first_step_box(cfg, s0) if box is None else box
+    el = np.linspace(box[0], box[1], cells + 1)
+    ea = np.linspace(box[2], box[3], cells + 1)
     L0, L1 = np.meshgrid(el[:-1], ea[:-1], indexing="ij")
     H0, H1 = np.meshgrid(el[1:], ea[1:], indexing="ij")
     l0, a0, l1, a1 = L0.ravel(), L1.ravel(), H0.ravel(), H1.ravel()  # (C,)
+    a0, a1 = np.maximum(a0, lat_f[0]), np.minimum(a1, lat_f[1])
+    absmin = np.where((a0 <= 0.0) & (a1 >= 0.0), 0.0, np.minimum(np.abs(a0), np.abs(a1)))
+    absmax = np.maximum(np.abs(a0), np.abs(a1))
+    slack = 1e-9 * (1.0 + cfg.ux_max)  # rounding of the env's own limits
+
+    def lon_limit(v, a):
+        return (np.sqrt(np.maximum(v * v - (dt * a) ** 2, 0.0)) - s0) / dt
+
+    l1 = np.minimum(l1, np.minimum(cfg.ux_max, lon_limit(cfg.v_max, absmin)) + slack)
+    l0 = np.maximum(l0, np.maximum(cfg.ux_min, lon_limit(cfg.v_min, absmax)) - slack)
+    empty = (l0 > l1) | (a0 > a1)
+    l1, a1 = np.maximum(l1, l0), np.maximum(a1, a0)
     corners_lon = np.stack((l0, l0, l1, l1))
     corners_lat = np.stack((a0, a1, a0, a1))
     turn = np.arctan2(dt * corners_lat, s0 + dt * corners_lon)  # (4, C)
@@ -249,7 +299,7 @@ def _first_step_cells(cfg: UAVPursuitConfig, phi0: float, s0: float, cells: int,
     half = np.where(k == 0, 0.0, 0.5 * (tmax - tmin)[:, None] + later * dphi)
     smin = np.where(k == 0, s0, np.maximum(cfg.v_min, s1min[:, None] + later * dt * cfg.ux_min))
     smax = np.where(k == 0, s0, np.minimum(cfg.v_max, s1max[:, None] + later * dt * _umax(cfg)))
-    return np.stack((l0, l1, a0, a1)), phi_c, half, smin, smax
+    return np.stack((l0, l1, a0, a1)), phi_c, half, smin, smax, empty
 
 
 def _prove_pair_by_cells(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, i: int, j: int, steps: int,
@@ -259,24 +309,42 @@ def _prove_pair_by_cells(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray
     feasible sets into cells (:func:`_first_step_cells`) and proving every pair of cells;
     the time by which they collide whatever both do (``inf`` if some cell pair is not
     proven). Sound because the cells cover each UAV's whole first-step feasible set."""
-    parts = []
-    for u in (i, j):
-        phi0 = float(np.arctan2(vel[u, 1], vel[u, 0]))
-        s0 = float(np.hypot(vel[u, 0], vel[u, 1]))
-        parts.append(_first_step_cells(cfg, phi0, s0, cells, steps))
-    C = parts[0][1].shape[0]
-    ci, cj = (x.ravel() for x in np.meshgrid(np.arange(C), np.arange(C), indexing="ij"))
+    parts = [_uav_cells(cfg, vel, u, cells, steps) for u in (i, j)]
+    return float(_cell_pair_times(cfg, pos, vel, i, j, parts[0], parts[1], steps, res, n_dir, spread, n_disc).max())
+
+
+def _uav_cells(cfg: UAVPursuitConfig, vel: np.ndarray, u: int, cells: int, steps: int):
+    """:func:`_first_step_cells` of UAV ``u`` of a start (``vel`` (N, 2))."""
+    phi0 = float(np.arctan2(vel[u, 1], vel[u, 0]))
+    s0 = float(np.hypot(vel[u, 0], vel[u, 1]))
+    return _first_step_cells(cfg, phi0, s0, cells, steps)
+
+
+def _cell_pair_times(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, i: int, j: int, cells_i, cells_j,
+                     steps: int, res: int = 50, n_dir: int = 49, spread: float = 0.8,
+                     n_disc: int = 64, pairwise: bool = False) -> np.ndarray:
+    """For UAVs ``i`` and ``j`` of one start and their first-step cells (:func:`_uav_cells`),
+    the time by which the pair is certain to collide when ``i``'s first step lies in cell
+    ``a`` and ``j``'s in cell ``b``, whatever both do afterwards: ``(C_i, C_j)`` (``inf``
+    where not proven); with ``pairwise``, only for the pairs of the ``k``-th cell of each,
+    ``(C,)``."""
+    parts = (cells_i, cells_j)
+    Ci, Cj = cells_i[1].shape[0], cells_j[1].shape[0]
+    if pairwise:
+        ci = cj = np.arange(Ci)
+    else:
+        ci, cj = (x.ravel() for x in np.meshgrid(np.arange(Ci), np.arange(Cj), indexing="ij"))
     B = len(ci)
     d0 = np.broadcast_to(pos[j] - pos[i], (B, 2))
     w0 = np.broadcast_to(vel[j] - vel[i], (B, 2))
 
     def support(part, idx):
-        box0, phi_c, half, smin, smax = part
+        box0, phi_c, half, smin, smax = part[:5]
         args = (phi_c[idx], half[idx], smin[idx], smax[idx])
         return lambda u: _support(cfg, *args, u, box0=tuple(box0[:, idx]))
 
     t = _pair_times(cfg, d0, w0, support(parts[1], cj), support(parts[0], ci), steps, res, n_dir, spread, n_disc)
-    return float(t.max())
+    return t if pairwise else t.reshape(Ci, Cj)
 
 
 def prove_unavoidable(config: UAVPursuitConfig | dict | None = None, state: dict | None = None,
@@ -319,10 +387,30 @@ def prove_unavoidable(config: UAVPursuitConfig | dict | None = None, state: dict
 
 
 def prove_by_cells(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, steps: int = PROVER_STEPS,
-                   pairs: int = REFINE_PAIRS, cells: int = REFINE_CELLS) -> tuple[list[int], float] | None:
-    """The refined proof for one start (``pos``, ``vel`` (N, 2)): the ``pairs`` pairs of
-    smallest straight-line closest approach, each tried by :func:`_prove_pair_by_cells`;
-    ``([i, j], within)`` for the first proven, else ``None``."""
+                   pairs: int = REFINE_PAIRS, cells: int = REFINE_CELLS, split: int = REFINE_SPLIT,
+                   budget: int = REFINE_BUDGET) -> tuple[list[int], float] | None:
+    """The refined proof for one start (``pos``, ``vel`` (N, 2)), for pairs and for groups.
+
+    Each UAV's first-step feasible set is split into ``cells x cells`` cells
+    (:func:`_first_step_cells`); they cover every feasible first step. For up to ``pairs``
+    pairs (smallest straight-line closest approach first, among the pairs that fly within
+    :data:`REFINE_RANGE` of each other), a table says for which pairs of cells (one per UAV) the
+    pair is proven to collide, whatever both do afterwards (:func:`_cell_pair_times`).
+    Every controller's first step puts each UAV in some cell, so if **no choice of one cell
+    per UAV** leaves every tabled pair unproven (a small constraint problem,
+    :class:`~.csp._CSP`, solved exactly), every controller collides: a pair when one table is
+    all proven, a group of three or more UAVs otherwise.
+
+    The tables are first computed on a coarse time grid; a choice that survives points at
+    the cell pairs to look at more closely, each in turn on the full grid, then (at most
+    ``budget`` per start) split into ``split x split`` sub-cells per UAV on the fine grid of
+    :data:`REFINE_RES` points per step (surviving sub-cell pairs split once more); a cell pair
+    counts as proven if every non-empty sub-cell pair is. The choice is then searched again.
+
+    Returns ``(uavs, within)``: the UAVs of a smallest set of tabled pairs that still leaves
+    no choice (``[i, j]`` for one pair; sorted), and the time by which one of those pairs is
+    certain to collide; ``None`` if not proven."""
+    from .csp import _CSP
     from .simulate import closest_future_approach
 
     n = pos.shape[0]
@@ -330,10 +418,100 @@ def prove_by_cells(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, step
         return None
     steps = prover_steps(cfg, steps)
     iu, ju = np.triu_indices(n, 1)
-    for p in np.argsort(closest_future_approach(pos, vel), kind="stable")[:pairs]:
-        t = _prove_pair_by_cells(cfg, pos, vel, int(iu[p]), int(ju[p]), steps, cells=cells)
-        if math.isfinite(t):
-            return [int(iu[p]), int(ju[p])], t
-    return None
+    near = _closest_within(pos, vel, steps * cfg.dt) <= REFINE_RANGE
+    order = [int(p) for p in np.argsort(closest_future_approach(pos, vel), kind="stable") if near[p]]
+    order = order[: max(1, int(pairs))]
+    if not order:
+        return None
+    parts = [_uav_cells(cfg, vel, u, cells, steps) for u in range(n)]
+    C = cells * cells
+    times = np.full((len(iu), C, C), -np.inf)  # pairs not tabled forbid nothing (never "proven")
+    allowed = np.ones((len(iu), C, C))
+    dom = np.stack([~part[5] for part in parts])  # empty cells hold no feasible first step
+    for p in order:
+        i, j = int(iu[p]), int(ju[p])
+        t = _cell_pair_times(cfg, pos, vel, i, j, parts[i], parts[j], steps, res=COARSE_RES, n_dir=COARSE_DIRS)
+        if np.isfinite(t).any():  # a pair the coarse grid proves nowhere is left out
+            left = np.argwhere(np.isinf(t) & dom[i][:, None] & dom[j][None, :])
+            if len(left):  # the rest of its table on the full grid
+                t[left[:, 0], left[:, 1]] = _cell_pair_times(cfg, pos, vel, i, j, _take(parts[i], left[:, 0]),
+                                                             _take(parts[j], left[:, 1]), steps, pairwise=True)
+            times[p] = t
+            allowed[p] = np.where(np.isfinite(t), -1.0, 1.0)
+    csp = _CSP(allowed, n, 20000)
+    tried: set = set()
+    while True:
+        sol, decided = csp.solve(0.0, dom)
+        if sol is None:
+            if not decided:
+                return None
+            break
+        todo = [(p, int(sol[iu[p]]), int(sol[ju[p]])) for p in order]
+        todo = [x for x in todo if allowed[x] > 0 and np.isfinite(times[x[0]]).any() and x not in tried]
+        if not todo or len(tried) >= budget:
+            return None
+        for p, a, b in todo[: budget - len(tried)]:
+            tried.add((p, a, b))
+            i, j = int(iu[p]), int(ju[p])
+            t = _refine_cell_pair(cfg, pos, vel, i, j, parts[i][0][:, a], parts[j][0][:, b], steps, split, 2,
+                                  REFINE_RES)
+            if math.isfinite(t):
+                times[p, a, b] = t
+                allowed[p, a, b] = -1.0
+    # a smallest set of tabled pairs that still leaves no choice (least dangerous dropped first)
+    keep = list(order)
+    for p in order[::-1]:
+        if len(keep) == 1:
+            break
+        saved = allowed[p].copy()
+        allowed[p] = 1.0
+        sol, decided = csp.solve(0.0, dom)
+        if sol is None and decided:
+            keep.remove(p)
+        else:
+            allowed[p] = saved
+    uavs = sorted({int(iu[p]) for p in keep} | {int(ju[p]) for p in keep})
+    within = max(float(times[p][np.isfinite(times[p])].max()) for p in keep if np.isfinite(times[p]).any())
+    return uavs, within
 
 
+def _closest_within(pos: np.ndarray, vel: np.ndarray, horizon: float) -> np.ndarray:
+    """Per pair (``triu_indices`` order), the closest approach within ``[0, horizon]`` s if
+    every UAV flies straight on."""
+    i, j = np.triu_indices(pos.shape[0], 1)
+    d, w = pos[j] - pos[i], vel[j] - vel[i]
+    ww = (w * w).sum(-1)
+    t = np.clip(-(d * w).sum(-1) / np.where(ww > 0.0, ww, 1.0), 0.0, horizon)
+    return np.hypot(*(d + t[:, None] * w).T)
+
+
+def _take(part, idx):
+    """Some cells (an index array) of :func:`_first_step_cells`' output, in the same form."""
+    box0, phi_c, half, smin, smax, empty = part
+    return box0[:, idx], phi_c[idx], half[idx], smin[idx], smax[idx], empty[idx]
+
+
+def _refine_cell_pair(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, i: int, j: int, box_i, box_j,
+                      steps: int, split: int, depth: int, res: int = 50) -> float:
+    """The time by which UAVs ``i`` and ``j`` collide when their first steps lie in the body
+    boxes ``box_i`` and ``box_j`` (``(lon_lo, lon_hi, lat_lo, lat_hi)``): both boxes split into
+    ``split x split`` sub-cells, every pair of non-empty sub-cells proven (those left
+    unproven split again, ``depth`` levels in all); ``inf`` if not proven."""
+    cells = []
+    for u, box in ((i, box_i), (j, box_j)):
+        phi0 = float(np.arctan2(vel[u, 1], vel[u, 0]))
+        s0 = float(np.hypot(vel[u, 0], vel[u, 1]))
+        cells.append(_first_step_cells(cfg, phi0, s0, split, steps, box=tuple(float(x) for x in box)))
+    t = _cell_pair_times(cfg, pos, vel, i, j, cells[0], cells[1], steps, res=res)
+    t[cells[0][5], :] = -np.inf  # no feasible first step there: nothing to prove
+    t[:, cells[1][5]] = -np.inf
+    left = np.argwhere(np.isposinf(t))
+    if len(left) and (depth <= 1 or len(left) > split * split):
+        return math.inf
+    for a, b in left:
+        t[a, b] = _refine_cell_pair(cfg, pos, vel, i, j, cells[0][0][:, a], cells[1][0][:, b], steps, split,
+                                    depth - 1, res)
+        if not math.isfinite(t[a, b]):
+            return math.inf
+    fin = t[np.isfinite(t)]
+    return float(fin.max()) if len(fin) else 0.0

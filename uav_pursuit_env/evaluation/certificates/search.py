@@ -22,6 +22,7 @@ from .simulate import (
     _pair_distances,
     _sim_config,
     _simulate,
+    _simulate_sequences,
     closest_future_approach,
 )
 
@@ -152,6 +153,7 @@ def certify_states(
     proven = np.zeros(E, dtype=bool)
     upair: list[list[int] | None] = [None] * E
     within: list[float | None] = [None] * E
+    escape: list[np.ndarray | None] = [None] * E  # the escape search's witnesses
 
     def finish() -> list[Certificate]:
         secs = (time.perf_counter() - t_start) / max(E, 1)
@@ -160,7 +162,9 @@ def certify_states(
             ok = bool(best[e] >= thr)
             man = None
             acts = None
-            if ok:
+            if ok and escape[e] is not None:
+                acts = escape[e]
+            elif ok:
                 a = best_assign[e]
                 man = [[float(cmd_m[m, 0]), float(cmd_m[m, 1]), int(steps_m[m])] for m in a]
                 acts = actions_from_manoeuvres(man).reshape(-1, N, 2)
@@ -296,7 +300,42 @@ def certify_states(
                 proven[e], upair[e], within[e] = True, got[0], float(got[1])
                 exhaustive[e] = True
                 bound[e] = min(bound[e], cd)
+    # --- an escape search beyond the library for what is left (sequences of commands) ------
+    T_esc = min(lib.escape_steps, T) if T else 0
+    for e in range(E):
+        if best[e] >= thr or proven[e] or not lib.escape_rounds or not T_esc:
+            continue
+        acts = _escape(sim_cfg, pos0[e], vel0[e], cmd_m[best_assign[e]], steps_m[best_assign[e]], T_esc, thr, lib,
+                       _rng_for(pos0[e], vel0[e]))
+        tried[e] += lib.escape_rounds * lib.escape_samples
+        if acts is not None:  # the proof: the sequence re-simulated on its own
+            v = _simulate_sequences(sim_cfg, pos0[e : e + 1], vel0[e : e + 1], acts[None])[0]
+            if v >= thr:
+                best[e], escape[e], stage[e] = v, acts, "escape"
     return finish()
+
+
+def _escape(sim_cfg, pos, vel, cmd, steps, T: int, thr: float, lib: ManoeuvreLibrary, rng) -> np.ndarray | None:
+    """A cross-entropy search over joint sequences of ``T`` commands per UAV (then straight
+    flight) for one start (``pos``, ``vel`` (N, 2)), from the library's best joint manoeuvre
+    (``cmd`` (N, 2), ``steps`` (N,)): ``lib.escape_rounds`` rounds of ``lib.escape_samples``
+    sequences, an eighth of them at the box's corners, refitted to the best sixteenth. The
+    first sequence whose forever-minimum separation reaches ``thr`` ((T, N, 2)), else None."""
+    N, B = pos.shape[0], lib.escape_samples
+    mu = np.where((np.arange(T)[:, None] < steps[None, :])[..., None], cmd[None], 0.0)  # (T, N, 2)
+    sd = np.full_like(mu, 0.5)
+    P, V = np.repeat(pos[None], B, axis=0), np.repeat(vel[None], B, axis=0)
+    for _ in range(lib.escape_rounds):
+        a = np.clip(mu[None] + sd[None] * rng.standard_normal((B, T, N, 2)), -1.0, 1.0)
+        a[: B // 8] = np.sign(a[: B // 8])
+        a[0] = mu
+        vals = _simulate_sequences(sim_cfg, P, V, a)
+        k = int(np.argmax(vals))
+        if vals[k] >= thr:
+            return a[k].copy()
+        elite = a[np.argsort(-vals, kind="stable")[: max(1, B // 16)]]
+        mu, sd = elite.mean(0), np.maximum(elite.std(0), 0.05)
+    return None
 
 
 def certify_avoidable(

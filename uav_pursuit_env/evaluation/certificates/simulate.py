@@ -101,6 +101,26 @@ def _simulate(sim_cfg, pos, vel, cmd, steps) -> np.ndarray:
 
 
 
+def _simulate_sequences(sim_cfg, pos, vel, acts) -> np.ndarray:
+    """Forever-minimum separation of ``B`` envs flying the joint action sequences ``acts``
+    (B, T, N, 2), then straight (the closed form); ``pos``/``vel`` (B, N, 2). Returns (B,)."""
+    B = pos.shape[0]
+    out = np.empty(B)
+    per = max(1, _MAX_UAV_ENVS // pos.shape[1])
+    for s in range(0, B, per):
+        idx = np.arange(s, min(B, s + per))
+        n = len(idx)
+        core = _core(sim_cfg, n)
+        pad = np.concatenate((idx, np.full(core.E - n, idx[0])))
+        z = np.zeros((core.E, 2))
+        core.reset(state={"uav_pos": pos[pad], "uav_vel": vel[pad], "target_pos": z, "target_vel": z})
+        for t in range(acts.shape[1]):
+            core.step(acts[pad, t])
+        horizon_min = core.metrics()["min_separation"][:n]
+        out[idx] = np.minimum(horizon_min, closest_future_approach(core.pos[:n], core.vel[:n]).min(-1))
+    return out
+
+
 def _check_states(cfg: UAVPursuitConfig, states: dict) -> dict:
     """Validate a state dict (one state or a batch) as ``UAVPursuitCore.reset`` does."""
     if not isinstance(states, dict):
