@@ -37,6 +37,9 @@ from uav_pursuit_env.sim.errors import InputError
 # the first-step cells (1100261, 5 UAVs, pair (2, 4))
 PROVEN_2UAV = [1100208, 1100295, 1102137]
 PROVEN_BY_CELLS_5UAV = (1100261, (2, 4))
+# validation seeds whose 5-UAV starts version 3 left undecided and version 4 proves by a group of
+# three UAVs (one first-step cell per UAV, no choice leaves all three pairs unproven)
+PROVEN_BY_GROUP_5UAV = {1600240: [2, 3, 4], 1600971: [0, 2, 3]}
 
 
 def _grid_collides(cfg: UAVPursuitConfig, state: dict, steps: int, levels: int) -> float:
@@ -119,6 +122,63 @@ def test_a_cell_proof_holds_for_every_command_of_the_pair():
     pair = {"uav_pos": st["uav_pos"][0, [i, j]], "uav_vel": st["uav_vel"][0, [i, j]], "target_pos": np.zeros(2)}
     assert math.ceil(got[1] / cfg.dt - 1e-9) == 1
     assert _grid_collides(UAVPursuitConfig(n_uavs=2), pair, 1, 13) < cfg.collision_distance
+
+
+def test_a_group_proof_holds_where_no_pair_alone_is_proven():
+    """Two 5-UAV starts proven only for a group of three: no pair of the three is proven by
+    its own cells, yet every controller of the three tried collides within the proven time
+    (a 7 x 7 joint grid of first commands for the start proven within the first step, and
+    3000 random and structured controllers for both)."""
+    from uav_pursuit_env.evaluation.certificates.prover import _prove_pair_by_cells, prover_steps
+
+    cfg = UAVPursuitConfig(n_uavs=5)
+    st = suite_initial_states(cfg, list(PROVEN_BY_GROUP_5UAV))
+    for k, (seed, uavs) in enumerate(PROVEN_BY_GROUP_5UAV.items()):
+        pos, vel = st["uav_pos"][k], st["uav_vel"][k]
+        got = prove_by_cells(cfg, pos, vel)
+        assert got is not None and got[0] == uavs, seed
+        for i, j in itertools.combinations(uavs, 2):
+            assert not math.isfinite(_prove_pair_by_cells(cfg, pos, vel, i, j, prover_steps(cfg))), (seed, i, j)
+        c = certify_states(cfg, {key: v[k : k + 1] for key, v in st.items()})[0]
+        assert c.proven_unavoidable and c.unavoidable_pair == uavs and c.collision_within == got[1]
+        three = UAVPursuitConfig(n_uavs=3)
+        sub = {"uav_pos": pos[uavs], "uav_vel": vel[uavs], "target_pos": np.zeros(2)}
+        assert _random_controllers_collide(three, sub, got[1]) < cfg.collision_distance, seed
+        if got[1] <= cfg.dt:  # proven within the first step: every joint first command of a grid
+            lv = np.linspace(-1.0, 1.0, 7)
+            cmds = np.array(list(itertools.product(lv, lv)))  # (49, 2)
+            joint = np.array(list(itertools.product(range(len(cmds)), repeat=3)))
+            core = UAVPursuitCore(three.replace(evader="stationary"), num_envs=len(joint))
+            core.reset(state={key: np.repeat(np.asarray(v)[None], len(joint), axis=0) for key, v in sub.items()})
+            core.step(cmds[joint])
+            assert float(core.metrics()["min_separation"].max()) < cfg.collision_distance, seed
+
+
+def test_the_escape_search_finds_what_the_library_lacks_and_its_witness_replays():
+    """A head-on pair with a library that can only speed up straight: the library fails, the
+    escape search over command sequences finds a way out, and its witness (stored as actions)
+    survives the certificate's dict form and replays without a collision in the PettingZoo env."""
+    from uav_pursuit_env.evaluation.certificates import Certificate
+
+    cfg = UAVPursuitConfig(n_uavs=2)
+    state = {"uav_pos": np.array([[0.0, 0.0], [900.0, 0.0]]), "uav_vel": np.array([[25.0, 0.0], [-25.0, 0.0]]),
+             "target_pos": np.array([450.0, 300.0])}
+    straight = ManoeuvreLibrary(lateral=(0.0,), longitudinal=(0.0, 1.0), random_samples=0, repair_rounds=0)
+    assert not certify_avoidable(cfg, state=state, library=ManoeuvreLibrary(
+        lateral=(0.0,), longitudinal=(0.0, 1.0), random_samples=0, repair_rounds=0, escape_rounds=0),
+        prove=False).avoidable
+    c = certify_avoidable(cfg, state=state, library=straight, prove=False)
+    assert c.avoidable and c.stage == "escape" and c.manoeuvres is None
+    back = Certificate.from_dict(c.to_dict(with_state=True))
+    np.testing.assert_array_equal(back.actions, c.actions)
+    T = len(c.actions)
+    env = U.parallel_env(cfg.replace(max_cycles=T + 100, evader="stationary"))
+    env.reset(seed=0, options={"state": state})
+    for t in range(T + 100):
+        a = back.actions[t] if t < T else np.zeros((2, 2))
+        _, _, _, _, infos = env.step({f"uav_{i}": a[i] for i in range(2)})
+    assert infos["uav_0"]["collisions"] == 0
+    assert infos["uav_0"]["min_separation"] >= cfg.collision_distance
 
 
 def test_first_step_cells_cover_every_feasible_first_step_and_what_follows():

@@ -199,7 +199,8 @@ def test_exhaustive_stage_agrees_with_brute_force_over_the_joint_library():
     constraint search gives the same verdict as simulating every joint manoeuvre, and when
     it certifies, the largest smallest separation."""
     lib = ManoeuvreLibrary(lateral=(-1.0, 0.0, 1.0), longitudinal=(0.0,), phase_steps=(4, 12),
-                           structured=False, random_samples=0, repair_rounds=0, optimise_steps=64)
+                           structured=False, random_samples=0, repair_rounds=0, optimise_steps=64,
+                           escape_rounds=0)  # the library alone (the escape search looks beyond it)
     cfg = UAVPursuitConfig(n_uavs=3, collision_distance=45.0)
     seeds = list(range(40))
     certs = certify_suite(cfg, seeds, library=lib)

@@ -17,12 +17,15 @@ from .prover import prover_steps
 from .search import _check_seeds, certify_suite
 from .simulate import _initial_states
 
-ALGORITHM_VERSION = 3
+ALGORITHM_VERSION = 4
 """Bumped whenever a change can alter a verdict; part of every cache key (2: the core's
 in-step minimum separation is exact, roots of the quartic's derivative instead of samples
 refined by Newton's method; 3: the proof's acceleration bound follows the speed band of
 each step, its crossing test bounds the pass distance over the crossing's time window only,
-and it looks no further ahead than the episode lasts)."""
+and it looks no further ahead than the episode lasts; 4: the refined proof covers groups of
+UAVs (one first-step cell per UAV, a constraint problem over the pairs' cell tables), its
+cells shrink to the feasible set, and an escape search over command sequences runs where the
+library and the proofs leave a start undecided)."""
 
 CACHE_FORMAT = "uav_pursuit.certificates/1"
 #: The largest certificates file read (about 0.7 kB per certificate: a million seeds fit).
