@@ -195,15 +195,60 @@ def test_train_with_a_bc_warm_start_records_it(tmp_path, capsys):
     assert _cli(argv) == 0
     assert "behaviour cloning: the tracker (alpha 0.01) on 800 agent-steps" in capsys.readouterr().out
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["bc"] == {"steps": 800, "alpha": 0.01, "epochs": 2, "batch_size": 4096, "lr": 0.001}
+    assert cfg["bc"] == {"steps": 800, "alpha": 0.01, "epochs": 2, "batch_size": 4096, "lr": 0.001,
+                         "teacher": "tracker"}
     assert _cli(["train", "--resume", str(run), "--bc-steps", "10"]) != 0
     assert "--bc-steps" in capsys.readouterr().err
+
+
+def test_the_shielded_teacher_demonstrates_what_the_shield_flies():
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from baselines import CollisionAvoidanceTracker
+    from training.imitation import demonstrate
+    from training.safe import safe_env
+
+    cfg = UAVPursuitConfig(n_uavs=3, max_cycles=30, scenario="swarm", k_neighbors=2)
+    safety = {"shield": "reciprocal", "shield_options": {}, "shield_penalty": 0.0, "lagrangian": None}
+
+    def stack():
+        return VecNormalize(safe_env(MixedVecEnv(cfg, MODES, num_envs=2, seed=4), cfg, safety), gamma=0.98)
+
+    tracker = CollisionAvoidanceTracker(cfg, alpha=0.0)
+    raw, nominal, ret = demonstrate(stack(), tracker.act_batch, 600, 0.98)
+    raw_f, flown, ret_f = demonstrate(stack(), tracker.act_batch, 600, 0.98, flown=True)
+    np.testing.assert_array_equal(raw, raw_f)  # the same episodes: the env flies the shielded commands either way
+    np.testing.assert_array_equal(ret, ret_f)
+    np.testing.assert_allclose(nominal, np.clip(tracker.act_batch(raw), -1, 1), rtol=0, atol=1e-6)
+    changed = np.any(flown != nominal, axis=1)
+    assert 0 < changed.sum() < len(changed)  # the shield replaced some commands, and only some
+    assert np.all(np.abs(flown) <= 1.0)
+    from training.imitation import BCSettings
+
+    with pytest.raises(ConfigError, match="teacher must be one of tracker, shielded"):
+        BCSettings(steps=10, teacher="oracle")
+    with pytest.raises(ConfigError, match="needs a shield"):
+        demonstrate(VecNormalize(MixedVecEnv(cfg, MODES, num_envs=2, seed=4)), tracker.act_batch, 10, 0.98,
+                    flown=True)
+
+
+def test_train_with_the_shielded_teacher_records_it(tmp_path, capsys):
+    run = tmp_path / "bc"
+    argv = ["train", "--n-uavs", "2", *TINY, "--evaders", "worst_case,random_heading", "--bc-steps", "800",
+            "--bc-epochs", "2", "--bc-teacher", "shielded", "--shield", "reciprocal", "--out", str(run)]
+    assert _cli(argv) == 0
+    out = capsys.readouterr().out
+    assert "behaviour cloning: the shield around the tracker (alpha 0), which changed " in out
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["bc"]["teacher"] == "shielded" and cfg["safety"]["shield"] == "reciprocal"
 
 
 @pytest.mark.parametrize("extra, msg", [
     (["--bc-alpha", "0.1"], "need(s) --bc-steps"),
     (["--bc-steps", "100", "--algo", "sac"], "PPO"),
     (["--bc-steps", "100", "--algo", "rllib-ppo"], "not supported"),
+    (["--bc-teacher", "shielded", "--shield", "reciprocal"], "need(s) --bc-steps"),
+    (["--bc-steps", "100", "--bc-teacher", "shielded"], "give --shield"),
 ])
 def test_bad_bc_flags_are_one_line_errors_and_write_nothing(tmp_path, capsys, extra, msg):
     out = tmp_path / "r"
@@ -214,7 +259,8 @@ def test_bad_bc_flags_are_one_line_errors_and_write_nothing(tmp_path, capsys, ex
 
 
 @pytest.mark.parametrize("extra", [["--bc-steps", "0"], ["--bc-alpha", "-1", "--bc-steps", "5"],
-                                   ["--bc-epochs", "0", "--bc-steps", "5"]])
+                                   ["--bc-epochs", "0", "--bc-steps", "5"],
+                                   ["--bc-teacher", "oracle", "--bc-steps", "5"]])
 def test_bad_bc_numbers_are_usage_errors(tmp_path, capsys, extra):
     out = tmp_path / "r"
     with pytest.raises(SystemExit) as exc:

@@ -1,13 +1,17 @@
-"""Behaviour cloning of the scripted tracker as a warm start for PPO.
+"""Behaviour cloning of the scripted tracker (or of the shield around it) as a warm start for PPO.
 
-``uav-pursuit train --bc-steps N [--bc-alpha A] [--bc-epochs E]`` runs, before the first
-PPO update of a new run, the paper's tracker (:class:`baselines.CollisionAvoidanceTracker`
-at ``alpha = A``, default 0: the tracking-optimal ``u*``) as the demonstrator for ``N``
-agent-steps on the run's own training env (the same VecEnv stack: a mix of evader modes,
-the shield, VecNormalize), then fits the policy to it by supervised learning (:func:`clone`):
+``uav-pursuit train --bc-steps N [--bc-alpha A] [--bc-epochs E] [--bc-teacher T]`` runs,
+before the first PPO update of a new run, the paper's tracker
+(:class:`baselines.CollisionAvoidanceTracker` at ``alpha = A``, default 0: the
+tracking-optimal ``u*``) as the demonstrator for ``N`` agent-steps on the run's own training
+env (the same VecEnv stack: a mix of evader modes, the shield, VecNormalize), then fits the
+policy to it by supervised learning (:func:`clone`):
 
-* the Gaussian policy's mean action to the demonstrator's action (clipped to the action
-  box), by mean squared error;
+* the Gaussian policy's mean action to the teacher's action, by mean squared error. The
+  teacher (``T``) is ``tracker`` (default): the tracker's command, clipped to the action box;
+  or ``shielded``: the command the run's shield (``train --shield``) actually flies around
+  the tracker, i.e. the tracker's command where the shield accepts it and the shield's
+  replacement where it does not (the run must have a shield);
 * the value network to the demonstrations' discounted returns of the normalised rewards
   (``gamma`` of the run; an episode's return stops at its end), by mean squared error, so
   PPO's first advantages are not those of an untrained critic.
@@ -28,19 +32,24 @@ import numpy as np
 
 from uav_pursuit_env.sim.errors import ConfigError
 
-__all__ = ["BCSettings", "clone", "demonstrate"]
+__all__ = ["BC_TEACHERS", "BCSettings", "clone", "demonstrate"]
+
+BC_TEACHERS = ("tracker", "shielded")
+"""What the policy is fitted to: the tracker's command, or the command the shield flies."""
 
 
 @dataclass(frozen=True)
 class BCSettings:
     """``steps`` agent-steps of demonstrations by the tracker at ``alpha``, fitted for
-    ``epochs`` passes in minibatches of ``batch_size``."""
+    ``epochs`` passes in minibatches of ``batch_size``, fitted to ``teacher`` (one of
+    :data:`BC_TEACHERS`)."""
 
     steps: int
     alpha: float = 0.0
     epochs: int = 10
     batch_size: int = 4096
     lr: float = 1e-3
+    teacher: str = "tracker"
 
     def __post_init__(self) -> None:
         for name, low in (("steps", 1), ("epochs", 1), ("batch_size", 2)):
@@ -53,19 +62,27 @@ class BCSettings:
                 raise ConfigError(f"behaviour cloning {name} must be a finite number >= 0, got {v!r}")
         if self.lr == 0:
             raise ConfigError("behaviour cloning lr must be > 0")
+        if self.teacher not in BC_TEACHERS:
+            raise ConfigError(f"behaviour cloning teacher must be one of {', '.join(BC_TEACHERS)}, got {self.teacher!r}")
 
     def to_dict(self) -> dict:
         return {"steps": self.steps, "alpha": float(self.alpha), "epochs": self.epochs,
-                "batch_size": self.batch_size, "lr": float(self.lr)}
+                "batch_size": self.batch_size, "lr": float(self.lr), "teacher": self.teacher}
 
 
-def demonstrate(env, expert, steps: int, gamma: float):
+def demonstrate(env, expert, steps: int, gamma: float, flown: bool = False):
     """Run ``expert`` (raw observations ``(n, D)`` -> actions ``(n, 2)``) on the VecEnv stack
     ``env`` (VecNormalize outermost, or none) for at least ``steps`` agent-steps; returns the
-    raw observations, the expert's actions and the discounted returns of the (normalised,
-    if ``env`` normalises) rewards, one row per agent-step."""
+    raw observations, the actions and the discounted returns of the (normalised, if ``env``
+    normalises) rewards, one row per agent-step. The actions are the expert's, or with
+    ``flown`` the ones the stack's shield (:class:`training.safe.SafeVecEnv`) applied."""
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from .safe import find_safe_env
+
+    safe = find_safe_env(env) if flown else None
+    if flown and (safe is None or safe.filter is None):
+        raise ConfigError("behaviour cloning of the shielded tracker needs a shield in the run's env (--shield)")
     norm = env if isinstance(env, VecNormalize) else None
     n = env.num_envs
     T = max(1, math.ceil(steps / n))
@@ -75,6 +92,8 @@ def demonstrate(env, expert, steps: int, gamma: float):
         raw = norm.get_original_obs() if norm is not None else obs
         a = np.clip(np.asarray(expert(raw), dtype=np.float64).reshape(n, -1), -1.0, 1.0)
         obs, _, done, _ = env.step(a)
+        if safe is not None:
+            a = safe.last_actions
         r = norm.get_original_reward() if norm is not None else _
         raw_obs.append(np.asarray(raw, dtype=np.float32).copy())
         acts.append(a.astype(np.float32))
@@ -92,8 +111,10 @@ def demonstrate(env, expert, steps: int, gamma: float):
 
 
 def clone(model, settings: BCSettings, seed: int = 0) -> dict:
-    """Fit ``model`` (an SB3 PPO on its training env) to the tracker's demonstrations; returns
-    the final mean squared errors (``action_mse``, ``value_mse``) and the sample count."""
+    """Fit ``model`` (an SB3 PPO on its training env) to the teacher's demonstrations; returns
+    the final mean squared errors (``action_mse``, ``value_mse``), the sample count and, for
+    the ``shielded`` teacher, the share of demonstrated actions the shield changed
+    (``changed``)."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -104,7 +125,8 @@ def clone(model, settings: BCSettings, seed: int = 0) -> dict:
     if cfg is None:
         raise ConfigError("behaviour cloning needs the native VecEnv (its env config)")
     tracker = CollisionAvoidanceTracker(cfg, alpha=float(settings.alpha))
-    raw, act, ret = demonstrate(env, tracker.act_batch, settings.steps, float(model.gamma))
+    flown = settings.teacher == "shielded"
+    raw, act, ret = demonstrate(env, tracker.act_batch, settings.steps, float(model.gamma), flown=flown)
     obs = env.normalize_obs(raw) if isinstance(env, VecNormalize) else raw
     policy = model.policy
     dev = policy.device
@@ -133,6 +155,8 @@ def clone(model, settings: BCSettings, seed: int = 0) -> dict:
     from .safe import find_safe_env
 
     safe = find_safe_env(env)
-    if safe is not None:
-        safe.pop_stats()  # the demonstrations' interventions are not the policy's
-    return {"action_mse": a_loss, "value_mse": v_loss, "samples": int(m)}
+    changed = safe.pop_stats()["intervention_rate"] if safe is not None else math.nan
+    out = {"action_mse": a_loss, "value_mse": v_loss, "samples": int(m)}
+    if flown:
+        out["changed"] = float(changed)
+    return out

@@ -108,7 +108,7 @@ _UNSUPPORTED = (("--shield", "shield"), ("--shield-opt", "shield_opts"), ("--shi
                 ("--lagrangian", "lagrangian"), ("--cost-limit", "cost_limit"), ("--lagrange-lr", "lagrange_lr"),
                 ("--lagrange-init", "lagrange_init"), ("--init-from", "init_from"),
                 ("--evaders", "evaders"), ("--bc-steps", "bc_steps"), ("--bc-alpha", "bc_alpha"),
-                ("--bc-epochs", "bc_epochs"))
+                ("--bc-epochs", "bc_epochs"), ("--bc-teacher", "bc_teacher"))
 
 
 # ------------------------------------------------------------------------------ dispatch

@@ -336,6 +336,7 @@ NEW_RUN_FLAGS = (
     ("--shield-penalty", "shield_penalty"), ("--lagrangian", "lagrangian"), ("--cost-limit", "cost_limit"),
     ("--lagrange-lr", "lagrange_lr"), ("--lagrange-init", "lagrange_init"), ("--init-from", "init_from"),
     ("--evaders", "evaders"), ("--bc-steps", "bc_steps"), ("--bc-alpha", "bc_alpha"), ("--bc-epochs", "bc_epochs"),
+    ("--bc-teacher", "bc_teacher"),
 )
 
 

@@ -156,6 +156,8 @@ class SafeVecEnv(VecEnvWrapper):
         self.per_env = int(getattr(venv, "per_env", 1))
         self._obs: np.ndarray | None = None
         self._changed = np.zeros(self.num_envs, dtype=bool)
+        #: the actions of the last step as the env applies them (clipped to the box)
+        self.last_actions: np.ndarray | None = None
         # since the last :meth:`pop_stats`
         self.n_actions = 0
         self.n_changed = 0
@@ -184,6 +186,7 @@ class SafeVecEnv(VecEnvWrapper):
             self.n_changed += int(changed.sum())
         if self.core is not None:
             self._coll_before = self.core.collisions.copy()
+        self.last_actions = np.clip(a, -1.0, 1.0)
         self.venv.step_async(a)
 
     def step_wait(self):

@@ -329,7 +329,7 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
     }
     if safety is not None:
         resolved["safety"] = safety
-    bc = _bc_settings(args, hp)
+    bc = _bc_settings(args, hp, safety)
     if bc is not None:
         resolved["bc"] = bc.to_dict()
     if args.init_from is not None:
@@ -341,21 +341,26 @@ def _plan_new(args: argparse.Namespace, command: str) -> RunPlan:
                    init_from=args.init_from)
 
 
-def _bc_settings(args: argparse.Namespace, hp: dict[str, Any]):
+def _bc_settings(args: argparse.Namespace, hp: dict[str, Any], safety: dict[str, Any] | None = None):
     """The behaviour-cloning warm start of ``--bc-steps`` (``None`` without it)."""
     steps = getattr(args, "bc_steps", None)
+    teacher = getattr(args, "bc_teacher", None)
     extra = [f for f, v in (("--bc-alpha", getattr(args, "bc_alpha", None)),
-                            ("--bc-epochs", getattr(args, "bc_epochs", None))) if v is not None]
+                            ("--bc-epochs", getattr(args, "bc_epochs", None)),
+                            ("--bc-teacher", teacher)) if v is not None]
     if steps is None:
         if extra:
             raise ConfigError(f"{', '.join(extra)} need(s) --bc-steps")
         return None
     if hp["algo"] != "ppo":
         raise ConfigError(f"--bc-steps clones into a PPO policy; this run is {hp['algo']}")
+    if teacher == "shielded" and (safety is None or safety.get("shield") is None):
+        raise ConfigError("--bc-teacher shielded clones the commands the shield flies: give --shield")
     from .imitation import BCSettings
 
     return BCSettings(steps=int(steps), alpha=0.0 if args.bc_alpha is None else float(args.bc_alpha),
-                      epochs=10 if args.bc_epochs is None else int(args.bc_epochs))
+                      epochs=10 if args.bc_epochs is None else int(args.bc_epochs),
+                      teacher=teacher or "tracker")
 
 
 def _plan_resume(args: argparse.Namespace, command: str) -> RunPlan:
@@ -437,8 +442,12 @@ def build_model(plan: RunPlan):
         if plan.resolved.get("bc"):
             from .imitation import BCSettings, clone
 
-            fit = clone(model, BCSettings(**plan.resolved["bc"]), seed=plan.seed)
-            print(f"behaviour cloning: the tracker (alpha {plan.resolved['bc']['alpha']:g}) on {fit['samples']} "
+            bc = BCSettings(**plan.resolved["bc"])
+            fit = clone(model, bc, seed=plan.seed)
+            who = f"the tracker (alpha {bc.alpha:g})"
+            if bc.teacher == "shielded":
+                who = f"the shield around {who}, which changed {100 * fit['changed']:.1f} % of its commands,"
+            print(f"behaviour cloning: {who} on {fit['samples']} "
                   f"agent-steps; action MSE {fit['action_mse']:.4f}, value MSE {fit['value_mse']:.4f}", flush=True)
         return model, plan
     raw = venv.venv if isinstance(venv, VecNormalize) else venv

@@ -193,6 +193,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="--bc-steps: the demonstrating tracker's alpha (default 0: u*)")
     b.add_argument("--bc-epochs", type=positive_int, default=None, metavar="E",
                    help="--bc-steps: passes over the demonstrations (default 10)")
+    b.add_argument("--bc-teacher", choices=("tracker", "shielded"), default=None,
+                   help="--bc-steps: fit the tracker's command ('tracker', default) or the command the run's "
+                        "shield flies around it ('shielded'; needs --shield)")
     add_env_args(p)
 
 
