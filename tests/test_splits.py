@@ -48,7 +48,8 @@ def test_every_bundled_suite_has_a_role_that_holds_its_seeds():
             assert not set(suite["seeds"]) & set(range(splits.SAFETY_EVAL_START[suite["role"]], r.stop))
     assert {n for n, r in roles.items() if r == "design"} >= {"random_2uav", "random_5uav", "head_on",
                                                               "random_2uav_random_heading", "tune_train_5uav"}
-    for n in ("2uav", "5uav", "2uav_random_heading", "5uav_random_heading", "10uav_ring"):
+    for n in ("2uav", "5uav", "2uav_random_heading", "5uav_random_heading", "10uav_ring", "10uav_swarm",
+              "10uav_swarm_random_heading"):
         assert roles[f"test_{n}"] == "test" and roles[f"validation_{n}"] == "validation"
     names = sorted(blocks)
     for i, a in enumerate(names):  # disjoint blocks
