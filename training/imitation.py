@@ -63,7 +63,8 @@ class BCSettings:
         if self.lr == 0:
             raise ConfigError("behaviour cloning lr must be > 0")
         if self.teacher not in BC_TEACHERS:
-            raise ConfigError(f"behaviour cloning teacher must be one of {', '.join(BC_TEACHERS)}, got {self.teacher!r}")
+            raise ConfigError(f"behaviour cloning teacher must be one of {', '.join(BC_TEACHERS)}, "
+                              f"got {self.teacher!r}")
 
     def to_dict(self) -> dict:
         return {"steps": self.steps, "alpha": float(self.alpha), "epochs": self.epochs,
