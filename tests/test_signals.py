@@ -242,14 +242,22 @@ def test_an_interrupt_python_wrapped_in_another_error_is_still_an_interrupt(sig,
     assert err.strip() in ("interrupted", "terminated (SIGTERM)") and "Traceback" not in err
 
 
+@pytest.mark.parametrize("to", ["process", "other_thread"])
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_while_the_pool_starts_its_workers_leaves_none_running(monkeypatch, sig):
+def test_a_signal_while_the_pool_starts_its_workers_leaves_none_running(monkeypatch, sig, to):
     """``Pool()`` catches only ``Exception``: an interrupt raised while it forks its workers
     would leave the ones already forked running. Here the signal lands right after the
     workers are forked, inside ``Pool()``; the pool must still be stopped, every worker with it,
-    while the exception is still held (as a notebook or a caller that catches Ctrl-C holds it)."""
+    while the exception is still held (as a notebook or a caller that catches Ctrl-C holds it).
+    ``other_thread``: the signal reaches another thread of the process (one that does not block
+    it, as a torch or RPC thread may), and Python runs the handler in the main thread anyway."""
     import multiprocessing
     import multiprocessing.pool
+    import threading
+
+    idle = threading.Event()
+    other = threading.Thread(target=idle.wait, daemon=True)
+    other.start()
 
     from uav_pursuit_env.evaluation.backend import worker_pool
     from uav_pursuit_env.evaluation.cli_args import Terminated
@@ -263,7 +271,11 @@ def test_a_signal_while_the_pool_starts_its_workers_leaves_none_running(monkeypa
     def repopulate_then_signal(self):
         original(self)
         forked.extend(p.pid for p in self._pool)
-        os.kill(os.getpid(), sig)  # delivered at once unless the pool blocks it
+        if to == "process":
+            os.kill(os.getpid(), sig)  # delivered at once unless the pool holds it
+        else:
+            signal.pthread_kill(other.ident, sig)
+            time.sleep(0.2)  # the handler runs in the main thread at the next bytecode
 
     monkeypatch.setattr(multiprocessing.pool.Pool, "_repopulate_pool", repopulate_then_signal)
     old = signal.signal(sig, stop)
@@ -275,6 +287,7 @@ def test_a_signal_while_the_pool_starts_its_workers_leaves_none_running(monkeypa
                 time.sleep(5)  # the signal is raised before the block gets this far
     finally:
         signal.signal(sig, old)
+        idle.set()
     assert len(forked) == 2
     assert not ran
     deadline = time.monotonic() + 10

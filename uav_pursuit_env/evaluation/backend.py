@@ -337,6 +337,41 @@ def _stop_signals() -> set:
     return {getattr(signal, name) for name in _STOP_SIGNALS if hasattr(signal, name)}
 
 
+@contextmanager
+def _held_stop_signals() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block, then act on the first that arrived.
+
+    Two layers, because a process-directed signal goes to any thread that does not block it:
+    the calling thread blocks both (``pthread_sigmask``; processes forked in the block inherit
+    the mask, and :func:`_worker_init` lifts it), and, in the main thread, Python-level
+    handlers only record a signal, since another thread of the process (a torch or numba
+    pool, an RPC thread) may receive it and Python then runs the handler in the main thread
+    at once. After the block the old handlers and mask are restored and the recorded signal
+    is handed to the old handler (or re-sent for the default action)."""
+    import os
+    import signal
+    import threading
+
+    sigs = _stop_signals()
+    main = threading.current_thread() is threading.main_thread()
+    held: list[int] = []
+    old_handlers = {s: signal.signal(s, lambda n, _f: held.append(n)) for s in sigs} if main else {}
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, sigs) if hasattr(signal, "pthread_sigmask") else None
+    try:
+        yield
+    finally:
+        if old_mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)  # a pending signal is recorded here
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+        if held:
+            n, h = held[0], old_handlers[held[0]]
+            if callable(h):
+                h(n, None)
+            elif h == signal.SIG_DFL:
+                os.kill(os.getpid(), n)
+
+
 def _worker_init() -> None:
     """A local worker leaves Ctrl-C and SIGTERM to its parent: SIGINT is ignored (the parent
     stops the workers), SIGTERM kills it (the parent's ``terminate``). The worker was forked
@@ -361,20 +396,14 @@ def worker_pool(workers: int) -> Iterator[Any]:
 
     That holds from the first fork on: ``Pool()`` catches only ``Exception``, so a Ctrl-C or
     SIGTERM raised while it is still starting workers would leave the ones already forked
-    running. Both signals are therefore blocked while the pool is built and delivered once
-    it exists, inside the block that terminates it."""
+    running. Both signals are therefore held while the pool is built and delivered once it
+    exists, inside the block that terminates it (:func:`_held_stop_signals`)."""
     import multiprocessing
-    import signal
 
-    masked = hasattr(signal, "pthread_sigmask")
     pool = None
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _stop_signals()) if masked else None
-        try:
+        with _held_stop_signals():
             pool = multiprocessing.get_context().Pool(int(workers), initializer=_worker_init)
-        finally:
-            if masked:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending signal is raised here
         yield pool
     except BaseException:
         if pool is not None:
