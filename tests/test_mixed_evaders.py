@@ -125,6 +125,15 @@ def test_train_on_a_mix_end_to_end_with_the_shield_and_resume(tmp_path):
     assert isinstance(mix, MixedVecEnv) and mix.evaders == MODES
 
 
+def _train_refused(tmp_path, capsys, extra, msg):
+    """``train`` with ``extra`` fails with one ``error:`` line naming ``msg`` and writes nothing."""
+    out = tmp_path / "r"
+    assert _cli(["train", "--n-uavs", "2", *TINY, "--out", str(out), *extra]) != 0
+    err = capsys.readouterr().err
+    assert "error:" in err and msg in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("extra, msg", [
     (["--evaders", "worst_case,nope"], "unknown evader mode"),
     (["--evaders", "worst_case", "--evader", "random_heading"], "exclude each other"),
@@ -133,11 +142,7 @@ def test_train_on_a_mix_end_to_end_with_the_shield_and_resume(tmp_path):
     (["--algo", "rllib-ppo", "--evaders", "worst_case"], "not supported"),
 ])
 def test_bad_evader_mixes_are_one_line_errors_and_write_nothing(tmp_path, capsys, extra, msg):
-    out = tmp_path / "r"
-    assert _cli(["train", "--n-uavs", "2", *TINY, "--out", str(out), *extra]) != 0
-    err = capsys.readouterr().err
-    assert "error:" in err and msg in err and len(err.strip().splitlines()) == 1
-    assert not out.exists()
+    _train_refused(tmp_path, capsys, extra, msg)
 
 
 def test_a_hyperparameter_file_can_ask_for_the_mix(tmp_path, capsys):
@@ -251,11 +256,7 @@ def test_train_with_the_shielded_teacher_records_it(tmp_path, capsys):
     (["--bc-steps", "100", "--bc-teacher", "shielded"], "give --shield"),
 ])
 def test_bad_bc_flags_are_one_line_errors_and_write_nothing(tmp_path, capsys, extra, msg):
-    out = tmp_path / "r"
-    assert _cli(["train", "--n-uavs", "2", *TINY, "--out", str(out), *extra]) != 0
-    err = capsys.readouterr().err
-    assert "error:" in err and msg in err and len(err.strip().splitlines()) == 1
-    assert not out.exists()
+    _train_refused(tmp_path, capsys, extra, msg)
 
 
 @pytest.mark.parametrize("extra", [["--bc-steps", "0"], ["--bc-alpha", "-1", "--bc-steps", "5"],

@@ -136,35 +136,6 @@ def test_sigterm_stops_the_command_and_its_workers_and_leaves_the_folder_incompl
         assert list((out / "checkpoints").glob("ckpt_*.zip"))
 
 
-def test_a_sigterm_swallowed_on_its_way_up_still_stops_the_command():
-    """Python ignores an exception raised in a ``__del__`` (or an at-fork callback): a SIGTERM
-    that lands there must still stop the command at its next progress update, exit 143."""
-    import gc
-    import os
-
-    from uav_pursuit_env.evaluation.cli_args import EXIT_TERMINATED, report_errors
-    from uav_pursuit_env.evaluation.progress import Progress
-
-    class SignalInDel:
-        def __del__(self):
-            os.kill(os.getpid(), signal.SIGTERM)  # the handler's Terminated is swallowed here
-
-    steps = []
-
-    def run():
-        with Progress(10, "work", "steps", enabled=False) as bar:
-            for k in range(10):
-                if k == 3:
-                    SignalInDel()
-                    gc.collect()
-                steps.append(k)
-                bar.advance()
-        return 0
-
-    assert report_errors(run) == EXIT_TERMINATED
-    assert steps == [0, 1, 2, 3]  # stopped at the update after the lost exception
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_swallowed_in_a_callback_is_quiet_and_still_stops_the_command(sig, capfd):
     """A Ctrl-C or SIGTERM whose exception Python cannot propagate (here a ``__del__``; the same

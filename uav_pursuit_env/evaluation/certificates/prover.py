@@ -265,8 +265,9 @@ def _first_step_cells(cfg: UAVPursuitConfig, phi0: float, s0: float, cells: int,
     both extreme at the cell's corners (or at ``lat = 0`` for the slowest); each later step
     adds at most :func:`heading_change_bound` and ``dt |u|_max``."""
     dt = cfg.dt
-    lat_f = _first_step_box(cfg, s0)[2:]
-    box = _first_step_box(cfg, s0) if box is None else box
+    full = _first_step_box(cfg, s0)
+    lat_f = full[2:]
+    box = full if box is None else box
     el = np.linspace(box[0], box[1], cells + 1)
     ea = np.linspace(box[2], box[3], cells + 1)
     L0, L1 = np.meshgrid(el[:-1], ea[:-1], indexing="ij")
@@ -313,11 +314,11 @@ def _prove_pair_by_cells(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray
     return float(_cell_pair_times(cfg, pos, vel, i, j, parts[0], parts[1], steps, res, n_dir, spread, n_disc).max())
 
 
-def _uav_cells(cfg: UAVPursuitConfig, vel: np.ndarray, u: int, cells: int, steps: int):
+def _uav_cells(cfg: UAVPursuitConfig, vel: np.ndarray, u: int, cells: int, steps: int, box=None):
     """:func:`_first_step_cells` of UAV ``u`` of a start (``vel`` (N, 2))."""
     phi0 = float(np.arctan2(vel[u, 1], vel[u, 0]))
     s0 = float(np.hypot(vel[u, 0], vel[u, 1]))
-    return _first_step_cells(cfg, phi0, s0, cells, steps)
+    return _first_step_cells(cfg, phi0, s0, cells, steps, box=box)
 
 
 def _cell_pair_times(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, i: int, j: int, cells_i, cells_j,
@@ -497,11 +498,8 @@ def _refine_cell_pair(cfg: UAVPursuitConfig, pos: np.ndarray, vel: np.ndarray, i
     boxes ``box_i`` and ``box_j`` (``(lon_lo, lon_hi, lat_lo, lat_hi)``): both boxes split into
     ``split x split`` sub-cells, every pair of non-empty sub-cells proven (those left
     unproven split again, ``depth`` levels in all); ``inf`` if not proven."""
-    cells = []
-    for u, box in ((i, box_i), (j, box_j)):
-        phi0 = float(np.arctan2(vel[u, 1], vel[u, 0]))
-        s0 = float(np.hypot(vel[u, 0], vel[u, 1]))
-        cells.append(_first_step_cells(cfg, phi0, s0, split, steps, box=tuple(float(x) for x in box)))
+    cells = [_uav_cells(cfg, vel, u, split, steps, box=tuple(float(x) for x in box))
+             for u, box in ((i, box_i), (j, box_j))]
     t = _cell_pair_times(cfg, pos, vel, i, j, cells[0], cells[1], steps, res=res)
     t[cells[0][5], :] = -np.inf  # no feasible first step there: nothing to prove
     t[:, cells[1][5]] = -np.inf

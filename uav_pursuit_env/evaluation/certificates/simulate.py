@@ -71,34 +71,23 @@ def _simulate(sim_cfg, pos, vel, cmd, steps) -> np.ndarray:
     for ``steps[b, n]`` steps, then flies straight. ``pos``/``vel`` (B, N, 2). Returns (B,).
 
     Envs are grouped by their longest phase, so each group's core is stepped only as long
-    as its manoeuvres last; the straight-line future after that is the closed form. A
-    group runs on a reused core (:func:`_core`), its spare envs copies of its first."""
+    as its manoeuvres last; the straight-line future after that is the closed form."""
     B = pos.shape[0]
     out = np.empty(B)
-    zeros = np.zeros((1, 2))
     horizon = steps.max(axis=1)
     order = np.argsort(horizon, kind="stable")
     bounds = np.searchsorted(horizon[order], np.unique(horizon), side="left").tolist() + [B]
+    per = max(1, _MAX_UAV_ENVS // pos.shape[1])
+
+    def held(pad):  # step t: each UAV's command while its phase lasts (t < steps), then straight
+        c, k = cmd[pad], steps[pad][..., None]
+        return lambda t: np.where(k > t, c, 0.0)
+
     for g0, g1 in zip(bounds[:-1], bounds[1:]):
-        per = max(1, _MAX_UAV_ENVS // pos.shape[1])
         for s in range(g0, g1, per):
             idx = order[s : min(g1, s + per)]
-            n = len(idx)
-            core = _core(sim_cfg, n)
-            pad = np.concatenate((idx, np.full(core.E - n, idx[0])))
-            z = zeros.repeat(core.E, axis=0)
-            core.reset(state={"uav_pos": pos[pad], "uav_vel": vel[pad], "target_pos": z, "target_vel": z})
-            k = steps[pad]
-            act = np.where((k > 0)[..., None], cmd[pad], 0.0)
-            for t in range(int(horizon[idx[0]])):
-                if t:
-                    act[k == t] = 0.0
-                core.step(act)
-            horizon_min = core.metrics()["min_separation"][:n]
-            out[idx] = np.minimum(horizon_min, closest_future_approach(core.pos[:n], core.vel[:n]).min(-1))
+            out[idx] = _forever_min(sim_cfg, pos, vel, idx, int(horizon[idx[0]]), held)
     return out
-
-
 
 
 def _simulate_sequences(sim_cfg, pos, vel, acts) -> np.ndarray:
@@ -109,16 +98,25 @@ def _simulate_sequences(sim_cfg, pos, vel, acts) -> np.ndarray:
     per = max(1, _MAX_UAV_ENVS // pos.shape[1])
     for s in range(0, B, per):
         idx = np.arange(s, min(B, s + per))
-        n = len(idx)
-        core = _core(sim_cfg, n)
-        pad = np.concatenate((idx, np.full(core.E - n, idx[0])))
-        z = np.zeros((core.E, 2))
-        core.reset(state={"uav_pos": pos[pad], "uav_vel": vel[pad], "target_pos": z, "target_vel": z})
-        for t in range(acts.shape[1]):
-            core.step(acts[pad, t])
-        horizon_min = core.metrics()["min_separation"][:n]
-        out[idx] = np.minimum(horizon_min, closest_future_approach(core.pos[:n], core.vel[:n]).min(-1))
+        out[idx] = _forever_min(sim_cfg, pos, vel, idx, acts.shape[1], lambda pad: lambda t: acts[pad, t])
     return out
+
+
+def _forever_min(sim_cfg, pos, vel, idx, n_steps: int, actions) -> np.ndarray:
+    """Forever-minimum separation of the envs ``idx`` of ``pos``/``vel`` (B, N, 2), run on a
+    reused core (:func:`_core`; its spare envs copies of the first): ``n_steps`` steps of
+    ``actions(pad)(t)`` (``pad`` the core's env -> start index), then the closed form of the
+    straight-line future."""
+    n = len(idx)
+    core = _core(sim_cfg, n)
+    pad = np.concatenate((idx, np.full(core.E - n, idx[0])))
+    z = np.zeros((core.E, 2))
+    core.reset(state={"uav_pos": pos[pad], "uav_vel": vel[pad], "target_pos": z, "target_vel": z})
+    step = actions(pad)
+    for t in range(n_steps):
+        core.step(step(t))
+    horizon_min = core.metrics()["min_separation"][:n]
+    return np.minimum(horizon_min, closest_future_approach(core.pos[:n], core.vel[:n]).min(-1))
 
 
 def _check_states(cfg: UAVPursuitConfig, states: dict) -> dict:
