@@ -11,8 +11,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from baselines import CollisionAvoidanceTracker, SafetyShield
+from baselines.shield.escape import ESCAPE_SEED, escape_noise, escape_scratch, escape_search, sequence_score
 from baselines.shield.geometry import cpa, nearest_admissible, vo_constraint
-from baselines.shield.reciprocal import ReciprocalParams, horizon_seconds, required_sensing_range
+from baselines.shield.planner import ESCAPE, MAXIMIN
+from baselines.shield.reciprocal import ReciprocalParams, horizon_seconds, library_commands, required_sensing_range
 from uav_pursuit_env.sim import dynamics as dyn
 from uav_pursuit_env.sim.config import UAVPursuitConfig
 from uav_pursuit_env.sim.core import UAVPursuitCore
@@ -160,6 +162,71 @@ def test_five_uav_starts_that_need_the_whole_search(seed):
             assert mg[0] >= 0.0  # an acceptable plan: every pair at least d_acc apart
         obs = core.step(act).obs
     assert core.min_sep[0] >= cfg.collision_distance
+
+
+def _episode(cfg, seed, **options):
+    """One full shielded u* episode from ``seed``: (min separation, the families of step 0
+    (N,), its plan scores minus d_acc (N,))."""
+    core = UAVPursuitCore(cfg, num_envs=1, seed=[seed])
+    shield = SafetyShield(CollisionAvoidanceTracker(cfg, alpha=0.0), cfg, **options)
+    obs = core.observe()
+    first = None
+    for _ in range(cfg.max_cycles):
+        act = shield.act_batch(obs)
+        if first is None:
+            first = shield.last["family"][0].copy(), shield.last["margin"][0].copy()
+        obs = core.step(act).obs
+    return float(core.min_sep[0]), first[0], first[1]
+
+
+@pytest.mark.parametrize("seed", [1101537, 900585])
+def test_a_start_only_command_sequences_escape(seed):
+    # a validation and a design start that no held manoeuvre escapes (the certificate clears
+    # them with its escape search): without the shield's sequence search they collide, with it they do not
+    cfg = UAVPursuitConfig(n_uavs=5)
+    sep_off, fam_off, _ = _episode(cfg, seed, escape_rounds=0)
+    assert sep_off < cfg.collision_distance and (fam_off == MAXIMIN).all()
+    sep, fam, mg = _episode(cfg, seed)
+    assert (fam == ESCAPE).all() and np.ptp(mg) < 1e-3  # every member found the same sequence
+    assert sep >= cfg.collision_distance
+
+
+def test_the_escape_noise_is_one_fixed_standard_normal_sequence():
+    draws = np.array([escape_noise(i, ESCAPE_SEED) for i in range(20000)])
+    assert np.array_equal(draws, [escape_noise(i, ESCAPE_SEED) for i in range(20000)])
+    assert abs(draws.mean()) < 0.03 and abs(draws.std() - 1.0) < 0.03
+    assert not np.array_equal(draws[:100], [escape_noise(i, ESCAPE_SEED + 1) for i in range(100)])
+
+
+def test_the_escape_search_only_gains():
+    # from a held plan, the best sequence scores at least the plan (sample 0 is the plan itself)
+    cfg = UAVPursuitConfig(n_uavs=3)
+    lim = dyn.limits(cfg)
+    rng = np.random.default_rng(3)
+    P = np.zeros((3, 3))
+    V = np.zeros((3, 3))
+    P[:, :2] = rng.uniform(-60, 60, (3, 2))
+    V[:, :2] = 25.0 * np.stack((np.cos(a := rng.uniform(0, 2 * np.pi, 3)), np.sin(a)), -1)
+    cmds = library_commands()
+    order = np.arange(3)
+    ch_c, ch_k = np.array([0, 1, -1]), np.array([3, 2, 0])
+    es = escape_scratch(3, 64, 4, 6)
+    plan = np.zeros((4, 3, 2))
+    for a in range(2):
+        plan[: ch_k[a], a] = cmds[ch_c[a]]
+    held = sequence_score(3, P, V, order, plan, cfg.dt, lim, 200.0, es[5], es[6], -np.inf)
+    best, rank0 = escape_search(3, P, V, cfg.dt, lim, 200.0, cmds, order, ch_c, ch_k, np.inf, 20.0, 1e-3, 6,
+                                ESCAPE_SEED, es)
+    assert rank0 == 0 and best >= held
+    again = sequence_score(3, P, V, order, es[4], cfg.dt, lim, 200.0, es[5], es[6], -np.inf)
+    assert again == pytest.approx(best)
+
+
+@pytest.mark.parametrize("bad", [{"escape_rounds": -1}, {"escape_samples": 0}, {"escape_steps": 0},
+                                 {"escape_gap": float("nan")}, {"escape_seed": -3}])
+def test_escape_options_are_checked(bad):
+    with pytest.raises(ConfigError):
+        SafetyShield(zeros_policy, UAVPursuitConfig(n_uavs=3), **bad)
 
 
 @pytest.mark.slow

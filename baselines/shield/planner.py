@@ -42,7 +42,11 @@ fixed order, which depends only on the team's geometry, never on who computes it
    joint samples (row ``q`` gives the UAV of rank ``r`` the manoeuvre ``samples[q, r]``;
    the table is drawn once from a constant seed), up to the first that becomes acceptable
    (the certificate's random samples, made identical for every member);
-6. ``maximin``: none was acceptable: the best plan found (ties: the first found).
+6. ``escape`` (labelled unambiguous, the best plan so far predicts a collision, at most
+   ``escape_gap`` short of ``d_lost``): a cross-entropy search over command *sequences* from the best plan so far
+   (:mod:`.escape`, the certificate's escape search made identical for every member), used
+   if it scores higher;
+7. ``maximin``: none was acceptable: the best plan found (ties: the first found).
 
 Every "best so far" comparison asks for a gain of more than :data:`SCORE_EPS`, so scores
 equal up to rounding are ranked by the fixed order.
@@ -62,11 +66,12 @@ from numba import njit
 
 from uav_pursuit_env.sim.dynamics import action_to_body_xy, project_body_xy
 
+from .escape import escape_search
 from .geometry import cpa, step_min_dist, uav_step
 
 # the families (the plan's ``family`` output)
-NONE, INVOLVED, UNIFORM, PRIORITISED, REPAIRED, RESTARTED, MAXIMIN, AWAY = 0, 1, 2, 3, 4, 5, 6, 7
-FAMILY_NAMES = ("none", "involved", "uniform", "prioritised", "repaired", "restarted", "maximin", "away")
+NONE, INVOLVED, UNIFORM, PRIORITISED, REPAIRED, RESTARTED, MAXIMIN, AWAY, ESCAPE = 0, 1, 2, 3, 4, 5, 6, 7, 8
+FAMILY_NAMES = ("none", "involved", "uniform", "prioritised", "repaired", "restarted", "maximin", "away", "escape")
 
 TRAJ_COLS = 9  # x, y, z, vx, vy, vz, ux, uy, uz (acceleration during the step)
 QUICK_STEPS = 3
@@ -471,15 +476,19 @@ def _sample(M, C, samples, q, order, ch_c, ch_k):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def joint_plan(M, P, V, dt, lim, cmds, kmax, T_h, d_acc, d_lost, restart_gap, gap_tol, rounds, restart_rounds,
-               restart_top, samples, conflict, involved, ws):  # pragma: no cover - compiled
+               restart_top, samples, conflict, involved, ws, escape_gap, escape_rounds, escape_seed,
+               es):  # pragma: no cover - compiled
     """The deciding UAV's (index 0) part of the team's plan: ``(lon, lat, score, family)``,
     the body command of its first step, the plan's score and its family (module
     docstring). ``conflict`` (M, M) and ``involved`` (M,) mark the conflicting pairs and
     their UAVs; ``rounds`` bounds the repair, ``samples`` (Q, >= M) is the restarts' table
     (:func:`restart_table`); ``ws`` is the scratch of :func:`plan_scratch`. Stages 3-5 are
     skipped when two UAVs are already closer than ``d_lost`` (the collision distance: that
-    pair is lost whatever the plan), and the restarts unless the repaired plan is at most
-    ``restart_gap`` short of ``d_lost``."""
+    pair is lost whatever the plan), the restarts unless the repaired plan is at most
+    ``restart_gap`` short of ``d_lost``, and the escape search (at most ``escape_rounds``
+    rounds, 0 to skip it, noise sequence ``escape_seed``; ``es`` its scratch, :func:`.escape.escape_scratch`) unless the
+    best plan predicts a collision (its score is below ``d_lost``) at most ``escape_gap``
+    short of ``d_lost``."""
     traj, key, key2, order, placed, ch_c, ch_k, best_c, best_k, S, fscore, qscore, ftable, arow, atab, side = ws
     C = cmds.shape[0]
     eps = SCORE_EPS
@@ -579,6 +588,14 @@ def joint_plan(M, P, V, dt, lim, cmds, kmax, T_h, d_acc, d_lost, restart_gap, ga
                         break
             for a in range(M):
                 ch_c[a], ch_k[a] = best_c[a], best_k[a]
+        if fam == MAXIMIN and labelled and escape_rounds > 0 and d_lost - escape_gap <= score < d_lost:
+            sc, rank0 = escape_search(M, P, V, dt, lim, T_h, cmds, order, ch_c, ch_k, d_acc, d_lost, eps,
+                                      escape_rounds, escape_seed, es)
+            if sc > score + eps:
+                seq = es[4]
+                lon, lat = action_to_body_xy(seq[0, rank0, 0], seq[0, rank0, 1], lim)
+                lon, lat = project_body_xy(lon, lat, math.sqrt(V[0, 0] ** 2 + V[0, 1] ** 2), dt, lim)
+                return lon, lat, sc, ESCAPE
     s = math.sqrt(V[0, 0] ** 2 + V[0, 1] ** 2)
     if ch_c[0] < 0 or ch_k[0] == 0:
         return 0.0, 0.0, score, fam

@@ -45,6 +45,7 @@ from uav_pursuit_env.sim.config import UAVPursuitConfig
 from uav_pursuit_env.sim.dynamics import action_to_body_xy, project_body_xy
 from uav_pursuit_env.sim.errors import ConfigError
 
+from .escape import ESCAPE_SEED, escape_scratch
 from .geometry import admissible, cpa, nearest_admissible, vo_constraint
 from .planner import joint_plan, plan_scratch, restart_table
 from .registry import FilterParams, Runner, register_filter
@@ -62,7 +63,10 @@ R_D_LOST = 8  # the collision distance, m
 R_RESTART_GAP = 9  # restarts only for plans at least d_lost - this, m
 R_RESTART_ROUNDS = 10  # rounds of repair per restart
 R_RESTART_TOP = 11  # restarts repaired (the best-scored samples)
-N_R = 12
+R_ESCAPE_GAP = 12  # the escape search only for plans at least d_lost - this, m
+R_ESCAPE_ROUNDS = 13  # the escape search's most rounds
+R_ESCAPE_SEED = 14  # the escape search's noise sequence
+N_R = 15
 
 LIBRARY_LATERAL = (-1.0, -0.5, 0.5, 1.0)
 """The plan library's lateral levels (normalised; right first), with :data:`LIBRARY_LONGITUDINAL`."""
@@ -109,6 +113,18 @@ class ReciprocalParams(FilterParams):
     gap_tol: float = 0.01
     """Prioritised plans are used only if every two UAVs' distances from the team's centroid
     differ by at least this, m."""
+    escape_rounds: int = 32
+    """Most rounds of the escape search over command sequences (:mod:`.escape`) when no held
+    manoeuvre is acceptable (it stops earlier when it stalls); 0 turns it off."""
+    escape_samples: int = 512
+    """Joint sequences scored per round of the escape search."""
+    escape_steps: int = 8
+    """Steps of the escape search's command sequences (then straight flight)."""
+    escape_seed: int = ESCAPE_SEED
+    """The escape search's noise sequence (every member of a team must use the same)."""
+    escape_gap: float = 3.0
+    """The escape search runs only if the best held plan keeps every pair at least
+    ``collision_distance - escape_gap`` apart, m (farther from safe, a start is taken as lost)."""
 
     def check(self) -> None:
         self.number("margin", 0.0)
@@ -124,6 +140,11 @@ class ReciprocalParams(FilterParams):
             self.number("horizon", 0.0, lo_open=True)
         self.number("tolerance", 0.0)
         self.number("gap_tol", 0.0)
+        self.integer("escape_rounds", 0, 1000)
+        self.integer("escape_samples", 1, 1_000_000)
+        self.integer("escape_steps", 1, 200)
+        self.integer("escape_seed", 0, 2**52)
+        self.number("escape_gap", 0.0)
 
 
 def horizon_seconds(cfg: UAVPursuitConfig, params: ReciprocalParams) -> float:
@@ -166,13 +187,14 @@ def row_scratch(K: int) -> tuple:
 
 
 @njit(cache=True, error_model="numpy")
-def reciprocal_batch(s, nb, nbv, mask, nom, dt, lim, prm, cmds, samples, rs, ws, out, changed, margin,
+def reciprocal_batch(s, nb, nbv, mask, nom, dt, lim, prm, cmds, samples, rs, ws, es, out, changed, margin,
                      family):  # pragma: no cover - compiled
     """Filter ``n`` rows (module docstring): ``nom`` (n, 2) normalised nominal actions ->
     ``out`` (n, 2) body commands, ``changed``, ``margin`` (the predicted smallest straight-
     line separation after the step minus ``d_trig``; in an emergency the plan's score minus
     ``d_acc``), ``family`` (0 in normal mode, else the plan's family). ``rs`` is the
-    scratch of :func:`row_scratch`, ``ws`` the plan's (:func:`.planner.plan_scratch`)."""
+    scratch of :func:`row_scratch`, ``ws`` the plan's (:func:`.planner.plan_scratch`), ``es``
+    the escape search's (:func:`.escape.escape_scratch`)."""
     P, V, G, b, lines, best, conflict, involved = rs
     n, K = s.shape[0], nb.shape[1]
     d_trig, d_safe, d_acc = prm[R_D_TRIG], prm[R_D_SAFE], prm[R_D_ACC]
@@ -213,7 +235,8 @@ def reciprocal_batch(s, nb, nbv, mask, nom, dt, lim, prm, cmds, samples, rs, ws,
         if n_conflict > 0:
             lon, lat, score, fam = joint_plan(M, P, V, dt, lim, cmds, kmax, T, d_acc, d_lost, prm[R_RESTART_GAP],
                                               gap, rounds, int(prm[R_RESTART_ROUNDS]), int(prm[R_RESTART_TOP]),
-                                              samples, conflict, involved, ws)
+                                              samples, conflict, involved, ws, prm[R_ESCAPE_GAP],
+                                              int(prm[R_ESCAPE_ROUNDS]), int(prm[R_ESCAPE_SEED]), es)
             out[i, 0], out[i, 1] = lon, lat
             changed[i] = True
             margin[i] = score - d_acc
@@ -276,11 +299,15 @@ class ReciprocalRunner(Runner):
         self.rs = row_scratch(cfg.k)
         self.ws = plan_scratch(M, len(self.cmds), params.steps, params.restarts)
         self.samples = restart_table(params.restarts, M, 1 + len(self.cmds) * params.steps)
+        self.prm[R_ESCAPE_GAP] = params.escape_gap
+        self.prm[R_ESCAPE_ROUNDS] = params.escape_rounds
+        self.prm[R_ESCAPE_SEED] = params.escape_seed
+        self.es = escape_scratch(M, params.escape_samples, params.escape_steps, params.escape_rounds)
 
     def run(self, s, d, nb, nbv, mask, nom, out, changed, margin) -> dict[str, np.ndarray]:
         family = np.zeros(s.shape[0], dtype=np.int64)
         reciprocal_batch(s, nb, nbv, mask, nom, float(self.cfg.dt), self.lim, self.prm, self.cmds, self.samples,
-                         self.rs, self.ws, out, changed, margin, family)
+                         self.rs, self.ws, self.es, out, changed, margin, family)
         return {"emergency": family > 0, "family": family}
 
 
