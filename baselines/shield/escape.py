@@ -55,7 +55,7 @@ ESCAPE_PATIENCE = 4
 """Rounds over which the search must gain at least :data:`ESCAPE_STALL` to go on."""
 ESCAPE_STALL = 0.01
 """The gain of the best score, m, below which the search stops (over :data:`ESCAPE_PATIENCE` rounds)."""
-ESCAPE_TRIES = 4
+ESCAPE_TRIES = 8
 """Searches at most: while the best ends within :data:`ESCAPE_RETRY_GAP` short of the collision
 distance, the search runs again with fresh noise, alternately refining around its best
 sequence (spread :data:`ESCAPE_SD_REFINE`) and starting afresh from the held plan."""
