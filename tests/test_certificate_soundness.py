@@ -181,6 +181,21 @@ def test_the_escape_search_finds_what_the_library_lacks_and_its_witness_replays(
     assert infos["uav_0"]["min_separation"] >= cfg.collision_distance
 
 
+def test_the_escape_search_also_starts_from_straight_flight():
+    """A 5-UAV validation start that version 4 left undecided (its search from the library's
+    best manoeuvre found nothing): the search from straight flight escapes, and the witness
+    replays without a collision on the core."""
+    cfg = UAVPursuitConfig(n_uavs=5)
+    c = certify_avoidable(cfg, seed=1628446)
+    assert c.avoidable and c.stage == "escape" and c.min_separation >= cfg.collision_distance
+    T = len(c.actions)
+    core = UAVPursuitCore(cfg.replace(evader="stationary"), num_envs=1)
+    core.reset(state={k: np.asarray(v)[None] for k, v in c.state.items()})
+    for t in range(T + 150):
+        core.step((c.actions[t] if t < T else np.zeros((5, 2)))[None])
+    assert core.min_sep[0] >= cfg.collision_distance
+
+
 def test_first_step_cells_cover_every_feasible_first_step_and_what_follows():
     """Random UAVs with random (and extreme) commands: the first applied body command lies
     in a cell, and the heading and speed at the start of every later step lie in that

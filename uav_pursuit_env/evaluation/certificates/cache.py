@@ -17,7 +17,7 @@ from .prover import prover_steps
 from .search import _check_seeds, certify_suite
 from .simulate import _initial_states
 
-ALGORITHM_VERSION = 4
+ALGORITHM_VERSION = 5
 """Bumped whenever a change can alter a verdict; part of every cache key (2: the core's
 in-step minimum separation is exact, roots of the quartic's derivative instead of samples
 refined by Newton's method; 3: the proof's acceleration bound follows the speed band of
@@ -25,7 +25,8 @@ each step, its crossing test bounds the pass distance over the crossing's time w
 and it looks no further ahead than the episode lasts; 4: the refined proof covers groups of
 UAVs (one first-step cell per UAV, a constraint problem over the pairs' cell tables), its
 cells shrink to the feasible set, and an escape search over command sequences runs where the
-library and the proofs leave a start undecided)."""
+library and the proofs leave a start undecided; 5: the escape search runs again from straight
+flight, and once more around its best sequence after a near miss)."""
 
 CACHE_FORMAT = "uav_pursuit.certificates/1"
 #: The largest certificates file read (about 0.7 kB per certificate: a million seeds fit).

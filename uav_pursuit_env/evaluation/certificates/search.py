@@ -305,9 +305,9 @@ def certify_states(
     for e in range(E):
         if best[e] >= thr or proven[e] or not lib.escape_rounds or not T_esc:
             continue
-        acts = _escape(sim_cfg, pos0[e], vel0[e], cmd_m[best_assign[e]], steps_m[best_assign[e]], T_esc, thr, lib,
-                       _rng_for(pos0[e], vel0[e]))
-        tried[e] += lib.escape_rounds * lib.escape_samples
+        acts, runs = _escape(sim_cfg, pos0[e], vel0[e], cmd_m[best_assign[e]], steps_m[best_assign[e]], T_esc, thr,
+                             cd, lib, _rng_for(pos0[e], vel0[e]))
+        tried[e] += runs * lib.escape_rounds * lib.escape_samples
         if acts is not None:  # the proof: the sequence re-simulated on its own
             v = _simulate_sequences(sim_cfg, pos0[e : e + 1], vel0[e : e + 1], acts[None])[0]
             if v >= thr:
@@ -315,16 +315,48 @@ def certify_states(
     return finish()
 
 
-def _escape(sim_cfg, pos, vel, cmd, steps, T: int, thr: float, lib: ManoeuvreLibrary, rng) -> np.ndarray | None:
-    """A cross-entropy search over joint sequences of ``T`` commands per UAV (then straight
-    flight) for one start (``pos``, ``vel`` (N, 2)), from the library's best joint manoeuvre
-    (``cmd`` (N, 2), ``steps`` (N,)): ``lib.escape_rounds`` rounds of ``lib.escape_samples``
-    sequences, an eighth of them at the box's corners, refitted to the best sixteenth. The
-    first sequence whose forever-minimum separation reaches ``thr`` ((T, N, 2)), else None."""
-    N, B = pos.shape[0], lib.escape_samples
-    mu = np.where((np.arange(T)[:, None] < steps[None, :])[..., None], cmd[None], 0.0)  # (T, N, 2)
-    sd = np.full_like(mu, 0.5)
+ESCAPE_RETRY_GAP = 1.0
+"""A search that ends less than this short of the collision distance runs again, m."""
+ESCAPE_REFINE_SD = 0.15
+"""The initial spread of a search refining around the best sequence so far."""
+
+
+def _escape(sim_cfg, pos, vel, cmd, steps, T: int, thr: float, cd: float, lib: ManoeuvreLibrary,
+            rng) -> tuple[np.ndarray | None, int]:
+    """The escape search beyond the library for one start (``pos``, ``vel`` (N, 2)): cross-entropy
+    searches over joint sequences of ``T`` commands per UAV (then straight flight), first from
+    the library's best joint manoeuvre (``cmd`` (N, 2), ``steps`` (N,)), then from straight
+    flight, then, if the best ends less than :data:`ESCAPE_RETRY_GAP` short of the collision
+    distance ``cd``, once more around the best sequence (spread :data:`ESCAPE_REFINE_SD`).
+    Returns the first sequence whose forever-minimum separation reaches ``thr`` ((T, N, 2)) or
+    None, and the number of searches run."""
+    held = np.where((np.arange(T)[:, None] < steps[None, :])[..., None], cmd[None], 0.0)  # (T, N, 2)
+    best_val, best_seq = -np.inf, held
+    starts = [(held, 0.5), (np.zeros_like(held), 0.5)]
+    runs = 0
+    while starts:
+        mu, sd = starts.pop(0)
+        runs += 1
+        acts, val, seq = _cross_entropy(sim_cfg, pos, vel, mu, sd, thr, lib, rng)
+        if acts is not None:
+            return acts, runs
+        if val > best_val:
+            best_val, best_seq = val, seq
+        if not starts and runs == 2 and cd - ESCAPE_RETRY_GAP <= best_val < thr:
+            starts.append((best_seq, ESCAPE_REFINE_SD))
+    return None, runs
+
+
+def _cross_entropy(sim_cfg, pos, vel, mu, sd0: float, thr: float, lib: ManoeuvreLibrary, rng):
+    """One cross-entropy search from the mean ``mu`` (T, N, 2) with spread ``sd0``:
+    ``lib.escape_rounds`` rounds of ``lib.escape_samples`` sequences, an eighth of them at the
+    box's corners, refitted to the best sixteenth. Returns ``(sequence reaching thr or None,
+    best value, best sequence)``."""
+    B = lib.escape_samples
+    T, N = mu.shape[0], mu.shape[1]
+    sd = np.full_like(mu, sd0)
     P, V = np.repeat(pos[None], B, axis=0), np.repeat(vel[None], B, axis=0)
+    best_val, best_seq = -np.inf, mu
     for _ in range(lib.escape_rounds):
         a = np.clip(mu[None] + sd[None] * rng.standard_normal((B, T, N, 2)), -1.0, 1.0)
         a[: B // 8] = np.sign(a[: B // 8])
@@ -332,10 +364,12 @@ def _escape(sim_cfg, pos, vel, cmd, steps, T: int, thr: float, lib: ManoeuvreLib
         vals = _simulate_sequences(sim_cfg, P, V, a)
         k = int(np.argmax(vals))
         if vals[k] >= thr:
-            return a[k].copy()
+            return a[k].copy(), float(vals[k]), a[k].copy()
+        if vals[k] > best_val:
+            best_val, best_seq = float(vals[k]), a[k].copy()
         elite = a[np.argsort(-vals, kind="stable")[: max(1, B // 16)]]
         mu, sd = elite.mean(0), np.maximum(elite.std(0), 0.05)
-    return None
+    return None, best_val, best_seq
 
 
 def certify_avoidable(
