@@ -140,15 +140,22 @@ def test_sigterm_stops_the_command_and_its_workers_and_leaves_the_folder_incompl
 def test_a_signal_swallowed_in_a_callback_is_quiet_and_still_stops_the_command(sig, capfd):
     """A Ctrl-C or SIGTERM whose exception Python cannot propagate (here a ``__del__``; the same
     for a ctypes callback such as numba's compiler cache) prints no "Exception ignored ...
-    Traceback", and the command stops at its next progress update with 130 or 143."""
+    Traceback", and the command stops at its next progress update with 130 or 143.
+
+    The signal is raised in the main thread itself (``signal.raise_signal``), with the signal
+    unblocked there and Python's own SIGINT handler in place, as in a command's process: sent
+    to the whole process (``os.kill``), it can land in another thread of a busy test worker,
+    and its handler then runs later, inside whatever finaliser ``gc.collect`` happens to be
+    running, which may swallow it."""
     import gc
+    import threading
 
     from uav_pursuit_env.evaluation.cli_args import EXIT_INTERRUPTED, EXIT_TERMINATED, report_errors
     from uav_pursuit_env.evaluation.progress import Progress
 
     class SignalInDel:
         def __del__(self):
-            os.kill(os.getpid(), sig)  # the handler's exception is raised, and swallowed, here
+            signal.raise_signal(sig)  # the handler's exception is raised, and swallowed, here
 
     steps = []
 
@@ -162,7 +169,15 @@ def test_a_signal_swallowed_in_a_callback_is_quiet_and_still_stops_the_command(s
                 bar.advance()
         return 0
 
-    assert report_errors(run) == (EXIT_TERMINATED if sig == signal.SIGTERM else EXIT_INTERRUPTED)
+    old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {sig})
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        before = (signal.getsignal(sig), old_mask, [t.name for t in threading.enumerate()])
+        got = report_errors(run)
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    assert got == (EXIT_TERMINATED if sig == signal.SIGTERM else EXIT_INTERRUPTED), before
     assert steps == [0, 1, 2, 3]
     err = capfd.readouterr().err
     assert "Exception ignored" not in err and "Traceback" not in err, err
