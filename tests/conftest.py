@@ -5,14 +5,15 @@ Signal handlers and masks are process-global, and several tests exercise code th
 them (the CLI's exit path ignores a second Ctrl-C, training and the worker pool install their
 own handlers). A test that leaves one changed would make an unrelated later test in the same
 xdist worker fail (a Ctrl-C swallowed by a stale recorder, say), so this fixture restores
-them after each test and names the test that left them changed on stderr.
+them after each test and names the test that left them changed in a warning (pytest's
+warnings summary shows it, from xdist workers too).
 """
 
 from __future__ import annotations
 
 import signal
-import sys
 import threading
+import warnings
 
 import pytest
 
@@ -35,4 +36,4 @@ def _restore_stop_signals(request):
         changed.append("signal mask")
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     if changed:
-        print(f"\n[conftest] {request.node.nodeid} left {', '.join(changed)} changed; restored", file=sys.__stderr__)
+        warnings.warn(f"{request.node.nodeid} left {', '.join(changed)} changed; restored", stacklevel=1)

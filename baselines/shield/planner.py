@@ -495,6 +495,7 @@ def joint_plan(M, P, V, dt, lim, cmds, kmax, T_h, d_acc, d_lost, restart_gap, ga
     fill_trajectories(M, P, V, dt, lim, cmds, kmax, traj)
     fam = NONE
     score = -np.inf
+    rank0 = 0  # the deciding UAV's rank in a sequence of the escape search
     # families 1 and 2 in their order: the short holds one plan at a time (they are often
     # enough, and each stops at its first pair below d_acc), then all hold lengths at once
     k_quick = min(QUICK_STEPS, kmax)
@@ -592,13 +593,14 @@ def joint_plan(M, P, V, dt, lim, cmds, kmax, T_h, d_acc, d_lost, restart_gap, ga
             sc, rank0 = escape_search(M, P, V, dt, lim, T_h, cmds, order, ch_c, ch_k, d_acc, d_lost, eps,
                                       escape_rounds, escape_seed, es)
             if sc > score + eps:
-                seq = es[4]
-                lon, lat = action_to_body_xy(seq[0, rank0, 0], seq[0, rank0, 1], lim)
-                lon, lat = project_body_xy(lon, lat, math.sqrt(V[0, 0] ** 2 + V[0, 1] ** 2), dt, lim)
-                return lon, lat, sc, ESCAPE
-    s = math.sqrt(V[0, 0] ** 2 + V[0, 1] ** 2)
-    if ch_c[0] < 0 or ch_k[0] == 0:
+                fam, score = ESCAPE, sc
+    # the deciding UAV's first command: its sequence's first step, or its held command
+    if fam == ESCAPE:
+        a0, a1 = es[4][0, rank0, 0], es[4][0, rank0, 1]
+    elif ch_c[0] < 0 or ch_k[0] == 0:
         return 0.0, 0.0, score, fam
-    lon, lat = action_to_body_xy(cmds[ch_c[0], 0], cmds[ch_c[0], 1], lim)
-    lon, lat = project_body_xy(lon, lat, s, dt, lim)
+    else:
+        a0, a1 = cmds[ch_c[0], 0], cmds[ch_c[0], 1]
+    lon, lat = action_to_body_xy(a0, a1, lim)
+    lon, lat = project_body_xy(lon, lat, math.sqrt(V[0, 0] ** 2 + V[0, 1] ** 2), dt, lim)
     return lon, lat, score, fam

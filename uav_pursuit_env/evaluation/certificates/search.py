@@ -332,18 +332,18 @@ def _escape(sim_cfg, pos, vel, cmd, steps, T: int, thr: float, cd: float, lib: M
     None, and the number of searches run."""
     held = np.where((np.arange(T)[:, None] < steps[None, :])[..., None], cmd[None], 0.0)  # (T, N, 2)
     best_val, best_seq = -np.inf, held
-    starts = [(held, 0.5), (np.zeros_like(held), 0.5)]
     runs = 0
-    while starts:
-        mu, sd = starts.pop(0)
+    for mu, sd in ((held, 0.5), (np.zeros_like(held), 0.5), (None, ESCAPE_REFINE_SD)):
+        if mu is None:  # the refining search: only after a near miss
+            if not cd - ESCAPE_RETRY_GAP <= best_val < thr:
+                break
+            mu = best_seq
         runs += 1
         acts, val, seq = _cross_entropy(sim_cfg, pos, vel, mu, sd, thr, lib, rng)
         if acts is not None:
             return acts, runs
         if val > best_val:
             best_val, best_seq = val, seq
-        if not starts and runs == 2 and cd - ESCAPE_RETRY_GAP <= best_val < thr:
-            starts.append((best_seq, ESCAPE_REFINE_SD))
     return None, runs
 
 
